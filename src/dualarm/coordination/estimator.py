@@ -1,0 +1,54 @@
+"""Where is the master's end?  Reconstruction from the laser, with latency compensation.
+
+A measurement acquired at sample j and delivered at sample k > j is combined
+with the slave's own joint states *of sample j* (through forward kinematics,
+i.e. the sensor pose at j) to give the master's end position at j.  Its
+deviation from the master's plan at j is carried forward to now with the
+plan: ``p_me(k) ~= p_me_plan(k) + (p_me(j) - p_me_plan(j))``.
+
+Latency therefore only ages the deviation estimate; the slave's own motion is
+never mixed with an old measurement, so latency costs accuracy but not
+stability.  The naive alternative (``compensate_latency=False``) combines the
+late measurement with the *current* sensor pose; it closes the slave's loop
+through the delay and goes unstable at about 10 ms here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dualarm.coordination.sensor import Measurement
+
+
+class MasterEndEstimator:
+    """Estimate of the master end's deviation from its plan (world frame, m)."""
+
+    def __init__(self, compensate_latency: bool = True):
+        self.compensate_latency = compensate_latency
+        self.reset()
+
+    def reset(self, deviation_m=None) -> None:
+        self.deviation_m = np.zeros(3) if deviation_m is None else np.array(deviation_m, dtype=float)
+        self.age_samples = 0
+        self.updates = 0
+
+    def update(self, k: int, meas: Measurement | None, T_w_sensor_at, p_w_me_plan_at) -> np.ndarray:
+        """Fold in a delivered measurement (if any) and return the current deviation estimate (m).
+
+        ``T_w_sensor_at(j)`` gives the sensor pose in the world at sample j
+        from the slave's recorded joint states; ``p_w_me_plan_at(j)`` gives
+        the master end's planned position at sample j.
+        """
+        if meas is None:
+            self.age_samples += 1
+            return self.deviation_m
+        j = meas.acquired_k if self.compensate_latency else k
+        T = T_w_sensor_at(j)
+        p_me = T[:3, :3] @ meas.position_m + T[:3, 3]
+        self.deviation_m = p_me - p_w_me_plan_at(j)
+        self.age_samples = k - meas.acquired_k
+        self.updates += 1
+        return self.deviation_m
+
+
+__all__ = ["MasterEndEstimator"]

@@ -1,0 +1,94 @@
+"""The transform chain of the paper's eq. (1)-(2) and the relative-pose law.
+
+Frames (all 4x4 homogeneous transforms, metres):
+
+``T_w_mb``   world <- master base (eq. 1)
+``T_mb_sb``  master base <- slave base (eq. 2, the calibration result)
+``T_me_st``  master end (the workpiece point) <- slave tool (the torch): the
+             fixed relative pose the coordination must hold.
+
+The relative-pose law: the slave tool's desired pose is the master's end pose
+followed by ``T_me_st``.  In the slave's base frame::
+
+    T_sb_st* = inv(T_mb_sb) @ T_mb_me(q_m) @ T_me_st
+
+Pure functions on arrays; :class:`FrameChain` bundles one cell's transforms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from spatialmath import base as smb
+
+
+def transform(xyz_m=(0.0, 0.0, 0.0), rpy_rad=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """4x4 transform from a translation (m) and roll-pitch-yaw angles (rad, XYZ order: Rz(y) Ry(p) Rx(r))."""
+    T = np.eye(4)
+    T[:3, :3] = smb.rpy2r(np.asarray(rpy_rad, dtype=float), order="zyx")
+    T[:3, 3] = np.asarray(xyz_m, dtype=float)
+    return T
+
+
+def rpy(T) -> np.ndarray:
+    """Roll-pitch-yaw angles (rad) of a transform's rotation, inverse of :func:`transform`."""
+    return np.asarray(smb.tr2rpy(np.asarray(T)[:3, :3], order="zyx"), dtype=float)
+
+
+def inv(T) -> np.ndarray:
+    """Inverse of a rigid transform (uses R^T, no general matrix inverse)."""
+    T = np.asarray(T, dtype=float)
+    out = np.eye(4)
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def is_rigid(T, tol: float = 1e-9) -> bool:
+    """True if T is a 4x4 rigid transform (orthonormal rotation with det +1, last row 0 0 0 1)."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return False
+    R = T[:3, :3]
+    return bool(
+        np.allclose(R.T @ R, np.eye(3), atol=tol)
+        and abs(np.linalg.det(R) - 1.0) < tol
+        and np.allclose(T[3], [0, 0, 0, 1], atol=tol)
+    )
+
+
+def rotation_error(R_actual, R_desired) -> np.ndarray:
+    """Rotation vector (rad) of R_desired relative to R_actual, expressed in the world frame."""
+    R = np.asarray(R_desired) @ np.asarray(R_actual).T
+    return np.asarray(smb.trlog(R, twist=True), dtype=float) if not np.allclose(R, np.eye(3)) else np.zeros(3)
+
+
+@dataclass(frozen=True)
+class FrameChain:
+    """The transforms of one dual-arm cell (see the module docstring)."""
+
+    T_w_mb: np.ndarray
+    T_mb_sb: np.ndarray
+    T_me_st: np.ndarray
+
+    @property
+    def T_w_sb(self) -> np.ndarray:
+        """World <- slave base."""
+        return self.T_w_mb @ self.T_mb_sb
+
+    def slave_tool_desired(self, T_w_me) -> np.ndarray:
+        """Desired slave-tool pose in the world from the master's end pose in the world."""
+        return np.asarray(T_w_me) @ self.T_me_st
+
+    def slave_tool_desired_in_slave_base(self, T_mb_me) -> np.ndarray:
+        """Eq. (2) chain: desired slave tool in the slave base from the master end in the master base."""
+        return inv(self.T_mb_sb) @ np.asarray(T_mb_me) @ self.T_me_st
+
+    def master_end_from_slave_tool(self, T_w_st) -> np.ndarray:
+        """The master-end pose that makes ``T_w_st`` the desired slave-tool pose (inverse law)."""
+        return np.asarray(T_w_st) @ inv(self.T_me_st)
+
+
+__all__ = ["FrameChain", "inv", "is_rigid", "rotation_error", "rpy", "transform"]

@@ -1,0 +1,109 @@
+"""The 3D laser distance sensor on the slave's end (paper section 1.1).
+
+It measures the position of the master's end relative to the sensor, in the
+sensor frame, at its own update rate, with latency, Gaussian noise, random
+dropouts and a maximum range.  Randomness comes from one seeded generator, so
+the same seed gives the same measurements.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from dualarm.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Laser sensor settings (SI units).
+
+    rate_hz: update rate (Hz), at most the control rate.
+    latency_s: time from acquisition to delivery (s), rounded to whole samples.
+    noise_std_m: standard deviation of the position noise per axis (m).
+    dropout_probability: chance that an acquisition delivers nothing.
+    max_range_m: targets farther than this are not seen (m).
+    mount: 4x4 pose of the sensor frame in the slave tool frame (m).
+    """
+
+    rate_hz: float = 1000.0
+    latency_s: float = 0.0
+    noise_std_m: float = 0.0
+    dropout_probability: float = 0.0
+    max_range_m: float = 1.0
+    mount: tuple = tuple(map(tuple, np.eye(4)))
+
+    @property
+    def ideal(self) -> bool:
+        return self.latency_s == 0 and self.noise_std_m == 0 and self.dropout_probability == 0
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One delivered measurement: acquired at sample ``acquired_k``."""
+
+    acquired_k: int
+    position_m: np.ndarray  # master end in the sensor frame (m)
+
+
+class LaserSensor:
+    """Simulated laser distance sensor; see :class:`SensorConfig`."""
+
+    def __init__(self, config: SensorConfig, period_s: float, seed: int = 0):
+        if config.rate_hz <= 0 or config.rate_hz > 1.0 / period_s * (1 + 1e-9):
+            raise ConfigError(f"must be in (0, {1.0 / period_s:g}] Hz (the control rate), got {config.rate_hz}", "sensor.rate_hz")
+        if config.latency_s < 0:
+            raise ConfigError(f"must be >= 0, got {config.latency_s}", "sensor.latency_s")
+        if config.noise_std_m < 0:
+            raise ConfigError(f"must be >= 0, got {config.noise_std_m}", "sensor.noise_std_m")
+        if not 0 <= config.dropout_probability < 1:
+            raise ConfigError(f"must be in [0, 1), got {config.dropout_probability}", "sensor.dropout_probability")
+        if config.max_range_m <= 0:
+            raise ConfigError(f"must be > 0, got {config.max_range_m}", "sensor.max_range_m")
+        self.config = config
+        self.period_s = period_s
+        self.every = max(1, int(round(1.0 / (config.rate_hz * period_s))))
+        self.latency_samples = int(round(config.latency_s / period_s))
+        self.mount = np.asarray(config.mount, dtype=float)
+        self.seed = seed
+        self.reset()
+
+    def reset(self) -> None:
+        self._rng = np.random.default_rng(self.seed)
+        self._queue: deque[tuple[int, Measurement]] = deque()
+        self.acquired = 0
+        self.dropped = 0
+        self.out_of_range = 0
+
+    def acquire(self, k: int, T_w_sensor, p_w_target) -> None:
+        """At sample ``k``, look at the target (master end) from the sensor pose, both in the world."""
+        if k % self.every:
+            return
+        T = np.asarray(T_w_sensor)
+        rel = T[:3, :3].T @ (np.asarray(p_w_target) - T[:3, 3])
+        self.acquired += 1
+        cfg = self.config
+        # draw both random numbers every time so the noise sequence does not
+        # depend on which samples drop out
+        noise = self._rng.normal(0.0, 1.0, 3) * cfg.noise_std_m
+        drop = self._rng.random() < cfg.dropout_probability
+        if np.linalg.norm(rel) > cfg.max_range_m:
+            self.out_of_range += 1
+            return
+        if drop:
+            self.dropped += 1
+            return
+        self._queue.append((k + self.latency_samples, Measurement(k, rel + noise)))
+
+    def poll(self, k: int) -> Measurement | None:
+        """The newest measurement delivered by sample ``k`` (older ones are discarded), or None."""
+        newest = None
+        q = self._queue
+        while q and q[0][0] <= k:
+            newest = q.popleft()[1]
+        return newest
+
+
+__all__ = ["LaserSensor", "Measurement", "SensorConfig"]

@@ -1,0 +1,132 @@
+"""The one adapter over the Robotics Toolbox for Python.
+
+Only this module imports :mod:`roboticstoolbox`.  Everything else in the
+package sees an :class:`Arm`: forward kinematics, the geometric Jacobian and
+inverse kinematics, on plain ndarrays, in SI units (m, rad).
+
+The arm is the toolbox's DH model turned into an elementary transform sequence
+(``.ets()``) with the base placement and the tool offset folded in, so the
+toolbox's C++ routines (``eval``, ``jacob0``, ``ik_LM``) do all the work.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import roboticstoolbox as rtb
+from roboticstoolbox import ET, ETS
+
+from dualarm.errors import ConfigError, UnreachableTarget
+from dualarm.robot.models import MODEL_NAMES
+
+
+
+@dataclass(frozen=True)
+class DHJoint:
+    """One revolute joint of a standard DH table (m, rad)."""
+
+    d_m: float
+    a_m: float
+    alpha_rad: float
+    offset_rad: float = 0.0
+    qlim_rad: tuple[float, float] = (-np.pi, np.pi)
+
+
+def _dh_robot(name: str | None, dh: list[DHJoint] | None) -> "rtb.DHRobot":
+    if dh is not None:
+        links = [
+            rtb.RevoluteDH(d=j.d_m, a=j.a_m, alpha=j.alpha_rad, offset=j.offset_rad, qlim=np.array(j.qlim_rad))
+            for j in dh
+        ]
+        return rtb.DHRobot(links, name="custom")
+    if name not in MODEL_NAMES:
+        raise ConfigError(f"unknown robot model {name!r}; choose one of {', '.join(MODEL_NAMES)}", "model")
+    return getattr(rtb.models.DH, name)()
+
+
+class Arm:
+    """A serial arm placed in the world: ``T_world_tool(q) = base @ fk_dh(q) @ tool``.
+
+    Parameters
+    ----------
+    model:
+        name of a toolbox DH model (see :data:`MODEL_NAMES`), ignored when
+        ``dh`` is given.
+    base:
+        4x4 pose of the arm's base in the world frame (m).
+    tool:
+        4x4 pose of the tool frame in the flange frame (m).
+    dh:
+        optional custom DH table (list of :class:`DHJoint`), revolute joints.
+    """
+
+    def __init__(self, model: str = "Puma560", base=None, tool=None, dh: list[DHJoint] | None = None, name: str = ""):
+        robot = _dh_robot(model, dh)
+        if robot.n != 6:
+            raise ConfigError(f"model {model!r} has {robot.n} joints; a 6-DOF arm is required", "model")
+        self.model = "custom" if dh is not None else model
+        self.name = name or self.model
+        self.base = np.eye(4) if base is None else np.asarray(base, dtype=float)
+        self.tool = np.eye(4) if tool is None else np.asarray(tool, dtype=float)
+        self._ets = ETS(ET.SE3(self.base)) * robot.ets() * ETS(ET.SE3(self.tool))
+        self._base_only = ETS(ET.SE3(self.base)) * robot.ets()
+        self.n = 6
+        self.qlim = np.array(robot.qlim, dtype=float)  # (2, n) rad
+        self.q_nominal = np.asarray(getattr(robot, "qn", np.zeros(6)), dtype=float)
+        # link geometry for drawing: frame origins of every joint (see link_points)
+        self._robot = robot
+
+    # ------------------------------------------------------------ kinematics
+    def fk(self, q) -> np.ndarray:
+        """Tool pose in the world frame, 4x4 homogeneous transform (m)."""
+        return self._ets.eval(np.asarray(q, dtype=float))
+
+    def jacobian(self, q) -> np.ndarray:
+        """Geometric Jacobian of the tool in the world frame, (6, n): [v (m/s); w (rad/s)] per rad/s."""
+        return self._ets.jacob0(np.asarray(q, dtype=float))
+
+    def manipulability(self, q) -> float:
+        """Yoshikawa manipulability sqrt(det(J J^T)) of the full 6x6 Jacobian."""
+        J = self.jacobian(q)
+        return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+
+    def within_limits(self, q, margin_rad: float = 0.0) -> bool:
+        q = np.asarray(q, dtype=float)
+        return bool(np.all(q >= self.qlim[0] + margin_rad) and np.all(q <= self.qlim[1] - margin_rad))
+
+    def ik(self, T_world, q0, tol_m: float = 1e-9, max_iterations: int = 60) -> np.ndarray:
+        """Joint angles (rad) that put the tool at ``T_world``, seeded from ``q0``.
+
+        Uses the toolbox's C++ Levenberg-Marquardt solver from the seed only
+        (no random restarts, so the solution stays on the seed's branch) with
+        joint limits respected.  Raises :class:`UnreachableTarget` if no
+        solution within ``tol_m`` (position, and the same number in rad for
+        orientation) is found.
+        """
+        T = np.asarray(T_world, dtype=float)
+        q0 = np.asarray(q0, dtype=float)
+        # the toolbox's tolerance is on E = 0.5 e'e
+        tol_E = 0.5 * tol_m**2
+        sol = self._ets.ik_LM(T, q0=q0, ilimit=max_iterations, slimit=1, tol=tol_E, joint_limits=True)
+        if not sol.success:
+            # one more attempt with a larger budget and a slightly perturbed seed
+            sol = self._ets.ik_LM(T, q0=q0 + 1e-3, ilimit=4 * max_iterations, slimit=1, tol=tol_E, joint_limits=True)
+        if not sol.success:
+            raise UnreachableTarget(
+                f"{self.name}: no IK solution within joint limits for target position "
+                f"{np.round(T[:3, 3], 4).tolist()} m (residual {sol.residual:.2e})"
+            )
+        return np.asarray(sol.q, dtype=float)
+
+    def link_points(self, q) -> np.ndarray:
+        """World positions (m) of the base, every joint frame and the tool: (n + 2, 3), for drawing."""
+        q = np.asarray(q, dtype=float)
+        frames = self._robot.fkine_all(q)  # base frame, then one per link
+        pts = [self.base @ np.asarray(T) for T in frames.A]
+        out = [p[:3, 3] for p in pts]
+        out.append(self.fk(q)[:3, 3])
+        return np.array(out)
+
+
+__all__ = ["Arm", "DHJoint", "MODEL_NAMES"]

@@ -1,0 +1,53 @@
+"""Simulation results: plain dataclasses of arrays (SI units), no plotting here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class ControllerRun:
+    """One closed-loop run with one slave controller.
+
+    Arrays have one row per sample k = 0..K (K + 1 rows; row 0 is the initial
+    state).  Positions are in the task frame, in metres; joint angles in rad.
+    """
+
+    controller: str
+    t_s: np.ndarray                 # (K+1,) time (s)
+    reference: np.ndarray           # (K+1, 3) desired slave-tool position from the master's actual end
+    planned_reference: np.ndarray   # (K+1, 3) desired slave-tool position from the master's plan
+    actual: np.ndarray              # (K+1, 3) slave-tool position
+    predicted: np.ndarray           # (K+1, 3) y(k|k-1) predicted one sample earlier (NaN if none)
+    command: np.ndarray             # (K+1, 3) Cartesian command u(k) (row K repeats K-1)
+    master_actual: np.ndarray       # (K+1, 3) master end position (task frame)
+    master_planned: np.ndarray      # (K+1, 3) master end planned position (task frame)
+    deviation_estimate: np.ndarray  # (K+1, 3) estimated master deviation from plan (task frame)
+    q_master: np.ndarray            # (K+1, 6) rad
+    q_slave: np.ndarray             # (K+1, 6) rad
+    step_time_s: np.ndarray         # (K,) wall time of each controller step (s)
+    prediction_snapshots: dict[int, np.ndarray] = field(default_factory=dict)  # k -> (P, 3) y(k+1..k+P|k)
+    sensor_stats: dict = field(default_factory=dict)
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error reference - actual, (K+1, 3) m."""
+        return self.reference - self.actual
+
+
+@dataclass
+class SimResult:
+    """What :func:`dualarm.simulate` returns: every controller's run and the metrics."""
+
+    scenario: object                # the validated Scenario
+    runs: dict[str, ControllerRun]
+    metrics: dict
+    step_response: np.ndarray       # (N, 3, 3) identified model
+    unit_m: float                   # one paper unit in metres
+    period_s: float
+    cell: object = None             # the built Cell (arms, frames), for drawing
+
+    def __getitem__(self, name: str) -> ControllerRun:
+        return self.runs[name]

@@ -7,8 +7,9 @@ Two layers, like :mod:`dualarm.control.dmc`:
   ``step(y_measured, reference) -> u``);
 * plain functions on arrays: :func:`simulate_linear_loop` (closed loop against
   a linear step-response model), :func:`ziegler_nichols_gains` (starting
-  guess from a step response), :func:`tuning_trajectory` and :func:`tune_pid`
-  (IAE-optimal gains on a step-plus-ramp).
+  guess from a step response), :func:`sensitivity_peak`,
+  :func:`tuning_trajectory` and :func:`tune_pid` (IAE-optimal gains on a
+  step-plus-ramp under a sensitivity-peak bound).
 
 The control law, per axis, at sample k (period T)::
 

@@ -18,8 +18,7 @@ import time
 
 import numpy as np
 
-from dualarm.control import DMC
-from dualarm.control.pid import PID, tune_pid
+from dualarm.control import DMC, PID, tune_pid
 from dualarm.coordination.estimator import MasterEndEstimator
 from dualarm.coordination.sensor import LaserSensor
 from dualarm.errors import ConfigError
@@ -35,7 +34,7 @@ def make_controller(name: str, cell: Cell, a: np.ndarray):
     sc = cell.scenario
     if name == "dmc":
         d = sc.dmc
-        return DMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h)
+        return DMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha)
     if name == "pid":
         p = sc.pid
         if p.tune:
@@ -43,7 +42,7 @@ def make_controller(name: str, cell: Cell, a: np.ndarray):
             kp, ki, kd, tf = g.kp, g.ki, g.kd, g.derivative_filter_s
         else:
             kp, ki, kd, tf = p.kp, p.ki, p.kd, None
-        return PID(kp, ki, kd, cell.period_s, n_axes=3, derivative_filter_s=tf)
+        return PID(kp, ki, kd, cell.period_s, n_axes=3, derivative_filter_s=tf, du_max=p.max_speed_m_s * cell.period_s)
     raise ConfigError(f"unknown controller {name!r}; choose dmc or pid", "controller")
 
 

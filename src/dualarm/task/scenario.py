@@ -88,7 +88,7 @@ class ServoSpec(_Model):
     natural_frequency_hz: PositiveFloat = 8.0
     damping: PositiveFloat = 0.7
     max_velocity_rad_s: PositiveFloat = 3.0
-    max_acceleration_rad_s2: PositiveFloat = 30.0
+    max_acceleration_rad_s2: PositiveFloat = 50.0
 
 
 class FramesSpec(_Model):
@@ -134,13 +134,18 @@ class SensorSpec(_Model):
 
 
 class DMCSpec(_Model):
-    """DMC tuning: horizons (samples), weights, correction, and the step test."""
+    """DMC tuning: horizons (samples), weights, correction, reference softening and the step test.
+
+    ``alpha`` (0 = off) closes a large error along a first-order path of time
+    constant ``-period_s / ln(alpha)`` (see :class:`dualarm.control.DMC`).
+    """
 
     P: Annotated[int, Field(ge=1)] = 50
     M: Annotated[int, Field(ge=1)] = 50
     Q: PositiveFloat | tuple[PositiveFloat, PositiveFloat, PositiveFloat] = 1.0
     R: PositiveFloat | tuple[PositiveFloat, PositiveFloat, PositiveFloat] = 1.0
     h: Annotated[float, Field(ge=0)] = 1.0
+    alpha: Annotated[float, Field(ge=0, lt=1)] = 0.0
     model_length: Annotated[int, Field(ge=1)] = 300
     identification_step_mm: PositiveFloat = 1.0
 
@@ -154,9 +159,14 @@ class DMCSpec(_Model):
 
 
 class PIDSpec(_Model):
-    """PID baseline: ``tune = true`` runs the documented tuning; otherwise the given gains."""
+    """PID baseline: ``tune = true`` runs the documented tuning; otherwise the given gains.
+
+    ``max_speed_m_s`` limits the command's rate of change (a move limit of
+    ``max_speed_m_s * period_s`` per sample), with back-calculation anti-windup.
+    """
 
     tune: bool = True
+    max_speed_m_s: PositiveFloat = 1.0
     kp: Annotated[float, Field(ge=0)] = 0.0
     ki: Annotated[float, Field(ge=0)] = 0.0
     kd: Annotated[float, Field(ge=0)] = 0.0
@@ -236,8 +246,25 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
         raise e from None
 
 
+def _merge(base: dict, over: dict) -> dict:
+    """Recursive merge: tables merge key by key, every other value replaces."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a preset by name (see :func:`preset_names`) or a scenario TOML file by path."""
+    """Load a preset by name (see :func:`preset_names`) or a scenario TOML file by path.
+
+    A file may start from another scenario with ``extends = "NAME"`` (a
+    preset name, or a path relative to the file); its own keys override.
+    """
+    data, source = _load_dict(name_or_path, chain=())
+    return scenario_from_dict(data, source)
+
+
+def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> tuple[dict, str]:
     s = str(name_or_path)
     looks_like_path = isinstance(name_or_path, Path) or s.endswith(".toml") or "/" in s or "\\" in s
     if not looks_like_path:
@@ -258,7 +285,19 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}", "scenario") from None
-    return scenario_from_dict(data, source)
+    parent = data.pop("extends", None)
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise ConfigError(f"{source}: extends: must be a preset name or a file path", "extends")
+        if parent in chain or s in chain:
+            raise ConfigError(f"{source}: extends: circular chain {' -> '.join(chain + (s, parent))}", "extends")
+        base_dir = Path(s).parent if looks_like_path else None
+        target = parent
+        if base_dir is not None and (parent.endswith(".toml") or "/" in parent):
+            target = str(base_dir / parent)
+        base, _ = _load_dict(target, chain + (s,))
+        data = _merge(base, data)
+    return data, source
 
 
 __all__ = ["Scenario", "load_scenario", "preset_names", "scenario_from_dict"]

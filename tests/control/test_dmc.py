@@ -1,0 +1,214 @@
+"""DMC math: dynamic matrix, closed-form first move, offset-free tracking, state contract."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dualarm.control import DMC, dmc_gain, dynamic_matrix
+from dualarm.control.pid import simulate_linear_loop
+from dualarm.errors import ConfigError
+
+
+def first_order(N: int, tau_samples: float, gain: float = 1.0) -> np.ndarray:
+    """Exact unit step response of a first-order lag sampled at k = 1..N."""
+    return gain * (1.0 - np.exp(-np.arange(1, N + 1) / tau_samples))
+
+
+def random_mimo(rng, N=40, ny=2, nu=2) -> np.ndarray:
+    a = np.zeros((N, ny, nu))
+    for o in range(ny):
+        for j in range(nu):
+            g = rng.uniform(0.2, 1.5) if o == j else rng.uniform(-0.3, 0.3)
+            a[:, o, j] = first_order(N, rng.uniform(2, 8), g)
+    return a
+
+
+def test_dynamic_matrix_siso_entries():
+    a = np.arange(1.0, 11.0)  # a_1..a_10 = 1..10
+    A = dynamic_matrix(a, P=5, M=3)
+    expected = np.array(
+        [
+            [1, 0, 0],
+            [2, 1, 0],
+            [3, 2, 1],
+            [4, 3, 2],
+            [5, 4, 3],  # last row a_P .. a_{P-M+1} (the paper misprints it)
+        ],
+        dtype=float,
+    )
+    np.testing.assert_array_equal(A, expected)
+
+
+def test_dynamic_matrix_mimo_blocks():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(12, 3, 2))
+    P, M = 7, 4
+    A = dynamic_matrix(a, P, M)
+    assert A.shape == (P * 3, M * 2)
+    for i in range(P):
+        for j in range(M):
+            block = A[i * 3 : (i + 1) * 3, j * 2 : (j + 1) * 2]
+            if i >= j:
+                np.testing.assert_array_equal(block, a[i - j])
+            else:
+                assert not block.any()
+
+
+def test_first_move_equals_closed_form():
+    """u(0) from DMC == first element of argmin ||w - y0 - A du||_Q^2 + ||du||_R^2, solved by least squares."""
+    rng = np.random.default_rng(7)
+    a = random_mimo(rng, N=40, ny=2, nu=2)
+    P, M = 15, 6
+    Q = np.array([1.0, 2.5])
+    R = np.array([0.3, 0.7])
+    y0 = np.array([0.1, -0.2])
+    u0 = np.array([0.05, 0.0])
+    w = rng.normal(size=(P, 2))
+    c = DMC(a, P, M, Q=Q, R=R)
+    c.reset(y0, u0)
+    u = c.step(y0, w)
+    # independent formulation: stacked least squares with explicit convolution
+    A = np.zeros((P * 2, M * 2))
+    for i in range(P):
+        for j in range(i + 1):
+            if j < M:
+                A[2 * i : 2 * i + 2, 2 * j : 2 * j + 2] = a[i - j]
+    sq = np.sqrt(np.tile(Q, P))
+    sr = np.sqrt(np.tile(R, M))
+    lhs = np.vstack([sq[:, None] * A, np.diag(sr)])
+    rhs = np.concatenate([sq * (w.reshape(-1) - np.tile(y0, P)), np.zeros(M * 2)])
+    du = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+    np.testing.assert_allclose(u, u0 + du[:2], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(c.last_move, du[:2], atol=1e-12)
+    # and the full predicted trajectory is y0 + A du (eq. 6)
+    np.testing.assert_allclose(c.prediction.reshape(-1), np.tile(y0, P) + A @ du, atol=1e-12)
+
+
+def test_gain_matches_normal_equations():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(20, 6))
+    q = rng.uniform(0.5, 2, 20)
+    r = rng.uniform(0.1, 1, 6)
+    K = dmc_gain(A, q, r)
+    K_ref = np.linalg.solve(A.T @ np.diag(q) @ A + np.diag(r), A.T @ np.diag(q))
+    np.testing.assert_allclose(K, K_ref, atol=1e-12)
+
+
+def test_first_order_plant_zero_offset():
+    a = first_order(60, 5.0, gain=2.0)
+    c = DMC(a, P=20, M=5, Q=1.0, R=0.1)
+    r = np.full(300, 1.5)
+    y = simulate_linear_loop(a, c, r)
+    assert abs(y[-1] - 1.5) < 1e-9
+
+
+def test_offset_free_under_constant_disturbance_and_model_error():
+    """Plant gain 30 % off the model and an output disturbance: h = 1 still removes the offset."""
+    N = 80
+    model = first_order(N, 6.0, 1.0)
+    true = first_order(N, 9.0, 1.3)
+    c = DMC(model, P=30, M=4, Q=1.0, R=0.5)
+    c.reset(0.0, 0.0)
+    du_hist = []
+    y = 0.0
+    for k in range(600):
+        u = c.step(y, np.full(30, 1.0))
+        du_hist.append(c.last_move)
+        d = np.array(du_hist[::-1])
+        n = min(len(d), N)
+        y = float(true[:n] @ d[:n] + true[-1] * d[n:].sum()) + (0.2 if k > 300 else 0.0)
+    assert abs(y - 1.0) < 1e-6
+
+
+def test_reset_twice_identical():
+    rng = np.random.default_rng(5)
+    a = random_mimo(rng, N=50, ny=3, nu=3)
+    c = DMC(a, 20, 10, Q=1.0, R=0.2, alpha=0.9)
+
+    def run():
+        c.reset(np.zeros(3), np.zeros(3))
+        y = np.zeros(3)
+        out = []
+        for k in range(50):
+            u = c.step(y, np.ones((20, 3)) * np.sin(k / 10))
+            y = 0.9 * y + 0.1 * u
+            out.append(np.concatenate([u, c.prediction[0]]))
+        return np.array(out)
+
+    r1, r2 = run(), run()
+    np.testing.assert_array_equal(r1, r2)
+
+
+def test_siso_scalar_api():
+    a = first_order(30, 3.0)
+    c = DMC(a, 10, 3, R=0.1)
+    c.reset(0.0, 0.0)
+    u = c.step(0.0, np.ones(10))
+    assert isinstance(u, float)
+    assert c.prediction.shape == (10, 1)
+
+
+def test_correction_uses_prediction_for_now():
+    """e(k) = y(k) - y(k|k-1): feeding back exactly the prediction leaves last_correction zero."""
+    a = first_order(30, 3.0)
+    c = DMC(a, 10, 3, R=0.1)
+    c.reset(0.0, 0.0)
+    c.step(0.0, np.ones(10))
+    y_pred = c.prediction[0, 0]
+    c.step(y_pred, np.ones(10))
+    assert abs(c.last_correction[0]) < 1e-15
+    y_pred = c.prediction[0, 0]
+    c.step(y_pred + 0.3, np.ones(10))  # 0.3 more than predicted
+    assert c.last_correction[0] == pytest.approx(0.3, abs=1e-12)
+
+
+def test_alpha_zero_is_the_paper_controller_and_alpha_slows_a_step():
+    a = first_order(60, 5.0)
+    r = np.ones(800)
+    y0 = simulate_linear_loop(a, DMC(a, 20, 5, R=0.1), r)
+    y_zero = simulate_linear_loop(a, DMC(a, 20, 5, R=0.1, alpha=0.0), r)
+    np.testing.assert_array_equal(y0, y_zero)
+    y_soft = simulate_linear_loop(a, DMC(a, 20, 5, R=0.1, alpha=0.95), r)
+    assert y_soft[10] < y0[10]  # slower approach
+    assert abs(y_soft[-1] - 1.0) < 1e-6  # same destination
+
+
+def test_alpha_does_not_lag_a_tracked_ramp():
+    """A ramp already tracked with zero error is used as given: alpha changes nothing."""
+    a = first_order(60, 5.0)
+    P = 20
+    plain = DMC(a, P, 5, R=0.1)
+    soft = DMC(a, P, 5, R=0.1, alpha=0.95)
+    for c in (plain, soft):
+        c.reset(0.0, 0.0)
+    ramp = 0.01 * np.arange(1, P + 1)
+    np.testing.assert_allclose(soft.step(0.0, ramp), plain.step(0.0, ramp), atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(P=5, M=6), "P"),
+        (dict(P=0, M=1), "P"),
+        (dict(P=50, M=5), "step_response"),
+        (dict(P=5, M=2, R=0.0), "R"),
+        (dict(P=5, M=2, R=-1.0), "R"),
+        (dict(P=5, M=2, Q=0.0), "Q"),
+        (dict(P=5, M=2, h=np.full(30, 0.5)), "h"),
+        (dict(P=5, M=2, alpha=1.0), "alpha"),
+    ],
+)
+def test_bad_arguments_name_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=f"^{field}:"):
+        DMC(first_order(30, 3.0), **kwargs)
+
+
+def test_bad_step_shapes():
+    with pytest.raises(ConfigError, match="step_response"):
+        DMC(np.ones((10, 2)), 5, 2)
+    with pytest.raises(ConfigError, match="step_response"):
+        DMC([1.0, np.nan, 1.0], 2, 1)
+    c = DMC(first_order(30, 3.0), 5, 2)
+    with pytest.raises(ConfigError, match="reference"):
+        c.step(0.0, np.ones(7))

@@ -1,0 +1,59 @@
+"""The transform chain of eq. (1)-(2) with random transforms, both ways."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dualarm.coordination.frames import FrameChain, inv, is_rigid, rotation_error, rpy, transform
+
+
+def random_T(rng) -> np.ndarray:
+    return transform(rng.uniform(-1, 1, 3), rng.uniform([-np.pi, -1.5, -np.pi], [np.pi, 1.5, np.pi]))
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(2024)
+
+
+def test_inverse_and_rpy_round_trip(rng):
+    for _ in range(20):
+        T = random_T(rng)
+        assert is_rigid(T)
+        np.testing.assert_allclose(inv(T) @ T, np.eye(4), atol=1e-12)
+        np.testing.assert_allclose(inv(T), np.linalg.inv(T), atol=1e-12)
+        np.testing.assert_allclose(transform(T[:3, 3], rpy(T)), T, atol=1e-12)
+
+
+def test_chain_both_ways(rng):
+    for _ in range(20):
+        chain = FrameChain(random_T(rng), random_T(rng), random_T(rng))
+        T_mb_me = random_T(rng)
+        T_w_me = chain.T_w_mb @ T_mb_me
+        # world form and slave-base form of the relative-pose law agree
+        T_w_st = chain.slave_tool_desired(T_w_me)
+        T_sb_st = chain.slave_tool_desired_in_slave_base(T_mb_me)
+        np.testing.assert_allclose(chain.T_w_sb @ T_sb_st, T_w_st, atol=1e-12)
+        # and the inverse law recovers the master end
+        np.testing.assert_allclose(chain.master_end_from_slave_tool(T_w_st), T_w_me, atol=1e-12)
+        # the relative pose between the two ends is the fixed one, wherever the master is
+        np.testing.assert_allclose(inv(T_w_me) @ T_w_st, chain.T_me_st, atol=1e-12)
+
+
+def test_rotation_error_is_the_rotation_vector(rng):
+    R = transform(rpy_rad=[0.2, -0.1, 0.4])[:3, :3]
+    axis = np.array([1.0, 2.0, -0.5])
+    axis /= np.linalg.norm(axis)
+    from spatialmath import base as smb
+
+    Rd = smb.angvec2r(0.3, axis) @ R
+    np.testing.assert_allclose(rotation_error(R, Rd), 0.3 * axis, atol=1e-12)
+    np.testing.assert_array_equal(rotation_error(R, R), np.zeros(3))
+
+
+def test_is_rigid_rejects_non_rigid():
+    T = np.eye(4)
+    T[0, 0] = 1.1
+    assert not is_rigid(T)
+    assert not is_rigid(np.diag([1, 1, -1, 1.0]))

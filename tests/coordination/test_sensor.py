@@ -1,0 +1,96 @@
+"""The laser sensor model and the latency-compensated master-end estimate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dualarm.coordination import LaserSensor, MasterEndEstimator, Measurement, SensorConfig, transform
+from dualarm.errors import ConfigError
+
+T = 1e-3
+
+
+def test_relative_measurement_in_sensor_frame():
+    s = LaserSensor(SensorConfig(), T)
+    T_sensor = transform([1.0, 2.0, 3.0], [0.0, 0.0, np.pi / 2])
+    s.acquire(0, T_sensor, [1.0, 2.1, 3.0])  # 0.1 m along world y = sensor x
+    m = s.poll(0)
+    np.testing.assert_allclose(m.position_m, [0.1, 0.0, 0.0], atol=1e-12)
+    assert m.acquired_k == 0
+
+
+def test_latency_rate_and_newest_only():
+    s = LaserSensor(SensorConfig(rate_hz=250.0, latency_s=0.006), T)
+    delivered = {}
+    for k in range(40):
+        s.acquire(k, np.eye(4), [0.0, 0.0, 0.01 * k])
+        m = s.poll(k)
+        if m is not None:
+            delivered[k] = m.acquired_k
+    # every 4th sample acquired, each delivered 6 samples later
+    assert delivered == {k: k - 6 for k in range(6, 40) if (k - 6) % 4 == 0}
+
+
+def test_noise_and_dropout_statistics_and_seed():
+    cfg = SensorConfig(noise_std_m=2e-5, dropout_probability=0.1)
+    s = LaserSensor(cfg, T, seed=3)
+    vals = []
+    for k in range(20000):
+        s.acquire(k, np.eye(4), [0.05, 0.0, 0.0])
+        m = s.poll(k)
+        if m is not None:
+            vals.append(m.position_m)
+    vals = np.array(vals)
+    assert s.dropped / s.acquired == pytest.approx(0.1, abs=0.01)
+    assert np.std(vals[:, 1]) == pytest.approx(2e-5, rel=0.03)
+    assert np.mean(vals[:, 0]) == pytest.approx(0.05, abs=1e-6)
+    # same seed, same sequence; reset replays it
+    s2 = LaserSensor(cfg, T, seed=3)
+    s.reset()
+    for k in range(50):
+        for x in (s, s2):
+            x.acquire(k, np.eye(4), [0.05, 0, 0])
+        a, b = s.poll(k), s2.poll(k)
+        assert (a is None) == (b is None)
+        if a is not None:
+            np.testing.assert_array_equal(a.position_m, b.position_m)
+
+
+def test_max_range():
+    s = LaserSensor(SensorConfig(max_range_m=0.2), T)
+    s.acquire(0, np.eye(4), [0.3, 0, 0])
+    assert s.poll(0) is None and s.out_of_range == 1
+
+
+@pytest.mark.parametrize(
+    "cfg, field",
+    [
+        (SensorConfig(rate_hz=2000.0), "rate_hz"),
+        (SensorConfig(latency_s=-1.0), "latency_s"),
+        (SensorConfig(noise_std_m=-1.0), "noise_std_m"),
+        (SensorConfig(dropout_probability=1.0), "dropout_probability"),
+        (SensorConfig(max_range_m=0.0), "max_range_m"),
+    ],
+)
+def test_sensor_validation(cfg, field):
+    with pytest.raises(ConfigError, match=field):
+        LaserSensor(cfg, T)
+
+
+def test_estimator_uses_sensor_pose_of_the_acquisition_instant():
+    """Compensated: a late measurement + the sensor pose *then* gives the true deviation.  Naive: it does not."""
+    poses = {j: transform([0.01 * j, 0, 0]) for j in range(20)}  # the slave moves 10 mm per sample
+    plan = {j: np.array([0.02 * j + 0.05, 0.0, 0.0]) for j in range(20)}  # master plan: 50 mm ahead, faster
+    true_dev = np.array([0.0, 0.002, 0.0])
+    j, k = 5, 10
+    m = Measurement(j, plan[j] + true_dev - poses[j][:3, 3])
+    good = MasterEndEstimator(True)
+    np.testing.assert_allclose(good.update(k, m, poses.__getitem__, plan.__getitem__), true_dev, atol=1e-15)
+    assert good.age_samples == 5
+    naive = MasterEndEstimator(False)
+    d = naive.update(k, m, poses.__getitem__, plan.__getitem__)
+    assert abs(d[0]) > 0.04  # mixes in the relative motion of 5 samples (50 mm)
+    # no measurement: the estimate is held and ages
+    np.testing.assert_allclose(good.update(k + 1, None, poses.__getitem__, plan.__getitem__), true_dev)
+    assert good.age_samples == 6

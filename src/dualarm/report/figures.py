@@ -44,9 +44,12 @@ FIGURE_FILES = {
 # --------------------------------------------------------------------------- helpers
 
 
-def _new_figure(width_in: float, height_in: float) -> Figure:
-    fig = Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
+def _new_figure(width_in: float, height_in: float, **adjust) -> Figure:
+    # a fixed layout (subplots_adjust) rather than "constrained": it renders
+    # about twice as fast and these figures have a known, fixed arrangement
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
     FigureCanvasAgg(fig)
+    fig.subplots_adjust(**adjust)
     return fig
 
 
@@ -125,7 +128,7 @@ def fig4_arms(result, path, instants_s=None) -> Path:
     idx = _instant_indices(t, instants_s)
     alphas = np.linspace(0.3, 1.0, len(idx)) if len(idx) > 1 else np.array([1.0])
 
-    fig = _new_figure(12.0, 6.0)
+    fig = _new_figure(12.0, 6.0, left=0.0, right=0.96, bottom=0.04, top=0.9, wspace=0.08)
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2, projection="3d")
 
@@ -229,7 +232,7 @@ def fig5_prediction(result, path, max_fans: int = 8) -> Path:
     if len(keys) > max_fans > 0:
         keys = [keys[i] for i in np.unique(np.linspace(0, len(keys) - 1, max_fans).round().astype(int))]
 
-    fig = _new_figure(9.0, 8.0)
+    fig = _new_figure(9.0, 8.0, left=0.1, right=0.9, bottom=0.07, top=0.94, hspace=0.08)
     axs = _stacked_axes(fig)
     for i, ax in enumerate(axs):
         ax.plot(t, run.reference[:, i] / unit, color=C_REF, lw=0.8, label="reference")
@@ -246,7 +249,7 @@ def fig5_prediction(result, path, max_fans: int = 8) -> Path:
         _mm_axis(ax, unit)
     axs[-1].set_xlabel("time (s)")
     axs[-1].set_xlim(t[0], t[-1])
-    axs[0].legend(loc="lower left", fontsize=8, ncol=1)
+    axs[1].legend(loc="center right", fontsize=8, ncol=1)
     note = "" if has_pred else f" (no prediction in the {_label(run.controller)} run)"
     fig.suptitle(f"Fig. 5  Actual and DMC-predicted slave trajectory{note}")
     return _save(fig, path)
@@ -270,7 +273,7 @@ def fig6_dmc_vs_pid(result, path, window_s: float = FIG6_WINDOW_S) -> Path:
     n = int(np.searchsorted(t, t[0] + window_s + 1e-9))
     n = max(n, 2)
 
-    fig = _new_figure(9.0, 8.0)
+    fig = _new_figure(9.0, 8.0, left=0.1, right=0.9, bottom=0.07, top=0.94, hspace=0.08)
     axs = _stacked_axes(fig)
     for i, ax in enumerate(axs):
         ax.plot(t[:n], main.reference[:n, i] / unit, color=C_REF, lw=2.5, alpha=0.8, label="reference")
@@ -287,7 +290,8 @@ def fig6_dmc_vs_pid(result, path, window_s: float = FIG6_WINDOW_S) -> Path:
     if pid is not None:
         title = f"Fig. 6  DMC vs PID tracking, first {window_s:g} s"
     else:
-        title = f"Fig. 6  {_label(main.controller)} tracking, first {window_s:g} s (no PID run in this result)"
+        missing = "PID" if "pid" not in result.runs else "DMC"
+        title = f"Fig. 6  {_label(main.controller)} tracking, first {window_s:g} s (no {missing} run in this result)"
     fig.suptitle(title)
     return _save(fig, path)
 
@@ -310,7 +314,7 @@ def fig7_error(result, path) -> Path:
     extra = ["tab:green", "tab:purple", "tab:brown"]
     tr = _transient_s(result)
 
-    fig = _new_figure(12.0, 8.0)
+    fig = _new_figure(12.0, 8.0, left=0.07, right=0.93, bottom=0.07, top=0.91, hspace=0.08, wspace=0.12)
     axs = fig.subplots(3, 2, sharex="col", gridspec_kw={"width_ratios": [1.0, 1.3]})
     band = PAPER_BAND_UNITS
     for i in range(3):

@@ -23,18 +23,27 @@ from dualarm.errors import ConfigError
 from dualarm.robot.models import MODEL_NAMES
 
 PositiveFloat = Annotated[float, Field(gt=0)]
-Vec3 = tuple[float, float, float]
+# lists (TOML arrays) of fixed length; strict mode accepts a list, not a tuple
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+def _err(message: str, field: str | None = None) -> ConfigError:
+    """A ConfigError whose message already names what it needs to (no field prefix added)."""
+    e = ConfigError(message)
+    e.field = field
+    return e
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=False)
+    # strict: a string or a boolean is never taken for a number (nor the reverse)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
 
 
 class Pose(_Model):
     """A rigid transform: translation (m) then roll-pitch-yaw (deg, Rz(yaw) Ry(pitch) Rx(roll))."""
 
-    xyz_m: Vec3 = (0.0, 0.0, 0.0)
-    rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    xyz_m: Vec3 = [0.0, 0.0, 0.0]
+    rpy_deg: Vec3 = [0.0, 0.0, 0.0]
 
     def matrix(self):
         from dualarm.coordination.frames import transform
@@ -49,7 +58,7 @@ class DHRow(_Model):
     a_m: float
     alpha_deg: float
     offset_deg: float = 0.0
-    qlim_deg: tuple[float, float] = (-180.0, 180.0)
+    qlim_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
 
     @model_validator(mode="after")
     def _limits(self):
@@ -64,7 +73,7 @@ class ArmSpec(_Model):
     model: str = "Puma560"
     dh: list[DHRow] | None = None
     tool: Pose = Pose()
-    home_q_deg: tuple[float, float, float, float, float, float] | None = None
+    home_q_deg: Annotated[list[float], Field(min_length=6, max_length=6)] | None = None
 
     @field_validator("model")
     @classmethod
@@ -118,7 +127,7 @@ class PaperPath(_Model):
     x_period_samples: PositiveFloat = 2000.0
     y: float = -0.8
     z: float = 0.8
-    start: Vec3 = (0.0, 0.0, 0.0)
+    start: Vec3 = [0.0, 0.0, 0.0]
 
 
 class SensorSpec(_Model):
@@ -142,12 +151,28 @@ class DMCSpec(_Model):
 
     P: Annotated[int, Field(ge=1)] = 50
     M: Annotated[int, Field(ge=1)] = 50
-    Q: PositiveFloat | tuple[PositiveFloat, PositiveFloat, PositiveFloat] = 1.0
-    R: PositiveFloat | tuple[PositiveFloat, PositiveFloat, PositiveFloat] = 1.0
+    Q: float | list[float] = 1.0
+    R: float | list[float] = 1.0
     h: Annotated[float, Field(ge=0)] = 1.0
     alpha: Annotated[float, Field(ge=0, lt=1)] = 0.0
     model_length: Annotated[int, Field(ge=1)] = 300
     identification_step_mm: PositiveFloat = 1.0
+
+    @field_validator("Q", "R", mode="before")
+    @classmethod
+    def _weight(cls, v, info):
+        def ok(x):
+            return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+        if ok(v) or (isinstance(v, list) and len(v) == 3 and all(ok(x) for x in v)):
+            return float(v) if not isinstance(v, list) else [float(x) for x in v]
+        vals = v if isinstance(v, list) else [v]
+        nums = [x for x in vals if isinstance(x, (int, float)) and not isinstance(x, bool)]
+        if len(nums) == len(vals) and any(not math.isfinite(x) for x in nums):
+            raise ValueError("must be finite")
+        if len(nums) == len(vals) and any(x <= 0 for x in nums):
+            raise ValueError("must be greater than 0")
+        raise ValueError("must be a positive number or 3 positive numbers (x, y, z)")
 
     @model_validator(mode="after")
     def _horizons(self):
@@ -241,9 +266,7 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
     except ValidationError as exc:
         err = exc.errors()[0]
         field = ".".join(str(p) for p in err["loc"]) or None
-        e = ConfigError(_format_validation_error(exc, source))
-        e.field = field
-        raise e from None
+        raise _err(_format_validation_error(exc, source), field) from None
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -269,7 +292,7 @@ def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> t
     looks_like_path = isinstance(name_or_path, Path) or s.endswith(".toml") or "/" in s or "\\" in s
     if not looks_like_path:
         if s not in preset_names():
-            raise ConfigError(f"unknown preset {s!r}; presets: {', '.join(preset_names())}", "scenario")
+            raise _err(f"unknown preset {s!r}; presets: {', '.join(preset_names())}", "scenario")
         text = (resources.files("dualarm.task") / "presets" / f"{s}.toml").read_text(encoding="utf-8")
         source = f"preset {s}"
     else:
@@ -277,20 +300,20 @@ def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> t
         try:
             text = p.read_text(encoding="utf-8")
         except FileNotFoundError:
-            raise ConfigError(f"{p}: no such file", "scenario") from None
+            raise _err(f"{p}: no such file", "scenario") from None
         except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{p}: cannot read ({exc.__class__.__name__}: {exc})", "scenario") from None
+            raise _err(f"{p}: cannot read ({exc.__class__.__name__}: {exc})", "scenario") from None
         source = str(p)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: not valid TOML: {exc}", "scenario") from None
+        raise _err(f"{source}: not valid TOML: {exc}", "scenario") from None
     parent = data.pop("extends", None)
     if parent is not None:
         if not isinstance(parent, str):
-            raise ConfigError(f"{source}: extends: must be a preset name or a file path", "extends")
+            raise _err(f"{source}: extends: must be a preset name or a file path", "extends")
         if parent in chain or s in chain:
-            raise ConfigError(f"{source}: extends: circular chain {' -> '.join(chain + (s, parent))}", "extends")
+            raise _err(f"{source}: extends: circular chain {' -> '.join(chain + (s, parent))}", "extends")
         base_dir = Path(s).parent if looks_like_path else None
         target = parent
         if base_dir is not None and (parent.endswith(".toml") or "/" in parent):

@@ -100,7 +100,7 @@ def _cmd_run(args) -> int:
     result = simulate(sc, controllers=args.controller)
     _write_outputs(result, args.out, figures=not args.no_figures)
     if not args.quiet:
-        Console().print(summary_table(result.metrics))
+        Console(width=max(100, shutil.get_terminal_size().columns)).print(summary_table(result.metrics))
     print(f"results written to {args.out}")
     return 0
 

@@ -14,7 +14,7 @@ def summary_table(metrics: dict) -> Table:
     units = metrics["units"]
     tr = metrics["transient_s"]
     t = Table(title=f"{metrics['scenario']}: slave tracking (1 paper unit = {units['paper_unit_m'] * 1e3:g} mm, after t >= {tr:g} s)")
-    for col in ("ctrl", "axis", "RMS [unit]", "max [unit]", "max [mm]", "overshoot", "settle [s]"):
+    for col in ("ctrl", "axis", "RMS [u]", "max [u]", "max [mm]", "overshoot", "settle [s]"):
         t.add_column(col, justify="left" if col in ("ctrl", "axis") else "right")
     for name, m in metrics["controllers"].items():
         for i, (ax, a) in enumerate(m["axes"].items()):

@@ -185,7 +185,7 @@ class DMC:
             raise ConfigError(f"must be in [0, 1), scalar or one per output, got {alpha!r}", "alpha")
         self.alpha = al.copy()
         # alpha**i for i = 1..P, time-major (P*ny,); None when off
-        self._soft = (al[None, :] ** np.arange(1, P + 1)[:, None]).reshape(P * ny) if np.any(al > 0) else None
+        self._alpha_pow = (al[None, :] ** np.arange(1, P + 1)[:, None]).reshape(P * ny) if np.any(al > 0) else None
         # response of the N-sample prediction to the first move: (N*ny, nu)
         self._a_flat = a.reshape(N * ny, nu).copy()
         self._h_flat = hv.reshape(N * ny)
@@ -275,16 +275,19 @@ class DMC:
         """
         free = self._free_response(y_measured)
         self._free = free[: self.P * self.ny]
-        w = self._reference(reference)
-        if self._soft is not None:
-            ny = self.ny
-            w_now = 2.0 * w[:ny] - w[ny : 2 * ny] if self.P > 1 else w[:ny]
-            e0 = w_now - np.asarray(y_measured, dtype=float).reshape(ny)
-            w = w - self._soft * np.tile(e0, self.P)
-        self._err = w - self._free
+        self._err = self._soften(self._reference(reference), y_measured) - self._free
         du = self._K1 @ self._err
         self._apply(free, du)
         return self._out(self._u.copy(), self.nu)
+
+    def _soften(self, w: np.ndarray, y_measured) -> np.ndarray:
+        """Reference softening (see ``alpha``): ``w(k+i) - alpha**i * (w(k) - y(k))``."""
+        if self._alpha_pow is None:
+            return w
+        ny = self.ny
+        w_now = 2.0 * w[:ny] - w[ny : 2 * ny] if self.P > 1 else w[:ny]
+        e0 = w_now - np.asarray(y_measured, dtype=float).reshape(ny)
+        return w - self._alpha_pow * np.tile(e0, self.P)
 
     def _apply(self, free: np.ndarray, du: np.ndarray) -> None:
         """Apply the first move: update command and the N-sample prediction."""

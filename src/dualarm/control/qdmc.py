@@ -1,0 +1,217 @@
+"""Quadratic DMC (QDMC): the DMC of :mod:`dualarm.control.dmc` with constraints.
+
+Every sample the rolling optimisation of eq. (8) is solved as a quadratic
+program over the whole control horizon (moves k .. k+M-1)::
+
+    min  1/2 dU' (A'QA + R) dU - dU' A'Q (w - y_P0) + 1/2 rho ||s||^2
+    s.t. -du_max <= du(k+j) <= du_max                 (move limits)
+         u_min <= u(k-1) + du(k) + ... + du(k+j) <= u_max   (command box)
+         y_min - s <= y_P0 + A dU <= y_max + s,  s >= 0    (soft output limits)
+
+with one slack per output shared over the horizon, so the problem is always
+feasible when the move and command limits are.
+
+Solver: daqp, a dense dual active-set solver.  The problem is small and dense
+(M*nu = 150 variables for the paper) and its Hessian and constraint matrix
+never change, which is exactly the case dual active-set methods are made for;
+each sample is warm-started from the previous solution shifted by one move.
+A status other than optimal is never ignored: the controller applies a safe
+move (the unconstrained move clipped to the move and command limits), counts
+the event in :attr:`QDMC.fallbacks` and keeps the last status in
+:attr:`QDMC.last_status`.
+"""
+
+from __future__ import annotations
+
+import daqp
+import numpy as np
+
+from dualarm.control.dmc import DMC
+from dualarm.errors import ConfigError
+
+#: daqp exit flags that mean "solved" (1: optimal; 2: optimal with soft constraints violated)
+_SOLVED = (1, 2)
+_INF = 1e30
+
+
+def _limit(v, n: int, name: str, *, positive: bool = False) -> np.ndarray | None:
+    if v is None:
+        return None
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise ConfigError(f"must be a scalar or {n} values, got shape {a.shape}", name)
+    if np.any(np.isnan(a)):
+        raise ConfigError("must not be NaN", name)
+    if positive and np.any(a <= 0):
+        raise ConfigError(f"must be > 0, got {a.tolist()}", name)
+    return a
+
+
+class QDMC(DMC):
+    """Constrained DMC with the same contract as :class:`~dualarm.control.dmc.DMC`.
+
+    Extra keyword arguments (None = no limit; scalars or per-input / per-output
+    arrays; units those of u and y, m in this package):
+
+    du_max: move limit per sample, > 0 (e.g. Cartesian speed limit x period).
+    u_min, u_max: absolute command box (a workspace box).
+    y_min, y_max: soft output limits, violated only at a cost ``slack_weight``
+        per squared unit of slack (> 0).
+    """
+
+    def __init__(
+        self,
+        step_response,
+        P: int,
+        M: int,
+        Q=1.0,
+        R=1.0,
+        h=None,
+        alpha=0.0,
+        *,
+        du_max=None,
+        u_min=None,
+        u_max=None,
+        y_min=None,
+        y_max=None,
+        slack_weight: float = 1e4,
+    ):
+        super().__init__(step_response, P, M, Q=Q, R=R, h=h, alpha=alpha)
+        nu, ny = self.nu, self.ny
+        self.du_max = _limit(du_max, nu, "du_max", positive=True)
+        self.u_min = _limit(u_min, nu, "u_min")
+        self.u_max = _limit(u_max, nu, "u_max")
+        self.y_min = _limit(y_min, ny, "y_min")
+        self.y_max = _limit(y_max, ny, "y_max")
+        for lo, hi, name in ((self.u_min, self.u_max, "u_min"), (self.y_min, self.y_max, "y_min")):
+            if lo is not None and hi is not None and np.any(lo > hi):
+                raise ConfigError(f"must not exceed its maximum ({lo.tolist()} > {hi.tolist()})", name)
+        if not (np.isfinite(slack_weight) and slack_weight > 0):
+            raise ConfigError(f"must be > 0, got {slack_weight}", "slack_weight")
+        self.slack_weight = float(slack_weight)
+        self._build_qp()
+        self.reset()
+
+    # ------------------------------------------------------------ QP set-up
+    def _build_qp(self) -> None:
+        M, P, nu, ny = self.M, self.P, self.nu, self.ny
+        nx = M * nu
+        self._has_ylim = self.y_min is not None or self.y_max is not None
+        ns = ny if self._has_ylim else 0
+        self._n = nx + ns
+        Hd = self.A.T @ (self.Q_diag[:, None] * self.A) + np.diag(self.R_diag)
+        H = np.zeros((self._n, self._n))
+        H[:nx, :nx] = Hd
+        if ns:
+            H[nx:, nx:] = np.eye(ns) * self.slack_weight
+        self._H = np.ascontiguousarray(H)
+        self._AtQ = self.A.T * self.Q_diag[None, :]
+        rows = []
+        # command box rows: cumulative sums of the moves, per input
+        self._has_box = self.u_min is not None or self.u_max is not None
+        if self._has_box:
+            L = np.kron(np.tril(np.ones((M, M))), np.eye(nu))
+            rows.append(np.hstack([L, np.zeros((nx, ns))]))
+        if ns:
+            S = np.kron(np.ones((P, 1)), np.eye(ny))
+            rows.append(np.hstack([self.A, -S]))  # y <= y_max + s
+            rows.append(np.hstack([self.A, S]))  # y >= y_min - s
+        self._C = np.ascontiguousarray(np.vstack(rows)) if rows else np.zeros((0, self._n))
+        # simple bounds on [dU; s]
+        lb = np.full(self._n, -_INF)
+        ub = np.full(self._n, _INF)
+        if self.du_max is not None:
+            ub[:nx] = np.tile(self.du_max, M)
+            lb[:nx] = -ub[:nx]
+        if ns:
+            lb[nx:] = 0.0
+        self._lb_simple, self._ub_simple = lb, ub
+        self._active = self.du_max is not None or self._has_box or self._has_ylim
+        self._sense = np.zeros(self._n + self._C.shape[0], dtype=np.int32)
+
+    def reset(self, y0=None, u0=None) -> None:
+        super().reset(y0, u0)
+        if hasattr(self, "_n"):
+            self._x = np.zeros(self._n)
+            self._dU = np.zeros(self.M * self.nu)
+            self.fallbacks = 0
+            self.last_status = 1
+            self.solves = 0
+            self.last_iterations = 0
+
+    # ------------------------------------------------------------------ step
+    @property
+    def planned_moves(self) -> np.ndarray:
+        """The move sequence du(k..k+M-1) of the last step, (M, nu)."""
+        return self._dU.reshape(self.M, self.nu).copy()
+
+    @property
+    def prediction(self) -> np.ndarray:
+        y = self._free + self.A @ self._dU
+        return y.reshape(self.P, self.ny)
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        M, P, nu, ny = self.M, self.P, self.nu, self.ny
+        lo, hi = [self._lb_simple], [self._ub_simple]
+        if self._has_box:
+            umin = np.full(nu, -_INF) if self.u_min is None else self.u_min - self._u
+            umax = np.full(nu, _INF) if self.u_max is None else self.u_max - self._u
+            lo.append(np.tile(umin, M))
+            hi.append(np.tile(umax, M))
+        if self._has_ylim:
+            ymax = np.full(P * ny, _INF) if self.y_max is None else np.tile(self.y_max, P) - self._free
+            ymin = np.full(P * ny, -_INF) if self.y_min is None else np.tile(self.y_min, P) - self._free
+            lo.append(np.full(P * ny, -_INF))
+            hi.append(ymax)
+            lo.append(ymin)
+            hi.append(np.full(P * ny, _INF))
+        return np.concatenate(lo), np.concatenate(hi)
+
+    def _safe_move(self) -> np.ndarray:
+        du = self._K1 @ self._err
+        if self.du_max is not None:
+            du = np.clip(du, -self.du_max, self.du_max)
+        u = self._u + du
+        if self.u_min is not None:
+            u = np.maximum(u, self.u_min)
+        if self.u_max is not None:
+            u = np.minimum(u, self.u_max)
+        return u - self._u
+
+    def step(self, y_measured, reference):
+        """One sample: the constrained first move, applied; returns u(k)."""
+        free = self._free_response(y_measured)
+        self._free = free[: self.P * self.ny]
+        w = self._reference(reference)
+        self._err = self._soften(w, y_measured) - self._free
+        nx = self.M * self.nu
+        if not self._active:
+            dU = self.K @ self._err
+        else:
+            f = np.zeros(self._n)
+            f[:nx] = -self._AtQ @ self._err
+            lo, hi = self._bounds()
+            # warm start: last plan shifted by one move
+            x0 = np.zeros(self._n)
+            x0[: nx - self.nu] = self._x[self.nu : nx]
+            x0[nx:] = self._x[nx:]
+            x, _, flag, info = daqp.solve(self._H, f, self._C, hi, lo, self._sense, primal_start=x0)
+            self.solves += 1
+            self.last_status = int(flag)
+            self.last_iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+            if flag in _SOLVED and np.all(np.isfinite(x)):
+                self._x = np.asarray(x, dtype=float)
+                dU = self._x[:nx]
+            else:
+                self.fallbacks += 1
+                self._x = np.zeros(self._n)
+                dU = np.zeros(nx)
+                dU[: self.nu] = self._safe_move()
+        self._dU = dU
+        self._apply(free, dU[: self.nu].copy())
+        return self._out(self._u.copy(), self.nu)
+
+
+__all__ = ["QDMC"]

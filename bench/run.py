@@ -83,7 +83,7 @@ def main() -> None:
     a = servo_model()
     rows = {
         "DMC.step": time_controller(DMC(a, P, M, R=3.0), a, n, P),
-        "QDMC.step (|du| <= 1 mm, box +-0.2 m)": time_controller(
+        "QDMC.step (du_max 1 mm, box 0.2 m)": time_controller(
             QDMC(a, P, M, R=3.0, du_max=1e-3, u_min=-0.2, u_max=0.2), a, n, P
         ),
         "PID.step": time_controller(PID(6.2, 95.0, 0.043, 1e-3, n_axes=3), a, n, P),

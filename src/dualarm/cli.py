@@ -36,16 +36,19 @@ def _parser() -> argparse.ArgumentParser:
         description=(
             "Simulate a scenario (a preset name or a TOML file) with each of its controllers, "
             "print a summary table and write metrics.json, timeseries.csv and the figures "
-            "(fig4_arms.png, fig5_prediction.png, fig6_dmc_vs_pid.png, fig7_error.png) to --out."
+            "(fig4_arms.png, fig5_prediction.png, fig6_dmc_vs_pid.png, fig7_error.png, fig8_limits.png) to --out."
         ),
     )
     r.add_argument("scenario", help="preset name (see `dualarm presets`) or path to a scenario .toml file")
     r.add_argument("--out", required=True, type=Path, help="output directory (created; replaced if it exists)")
     r.add_argument(
         "--controller",
-        choices=["dmc", "pid"],
         action="append",
-        help="run only this controller (repeatable); default: the scenario's run.controllers",
+        metavar="NAME",
+        help=(
+            "run this controller instead of the scenario's run.controllers (repeatable): "
+            "dmc, qdmc or pid, optionally with :position or :pose (e.g. qdmc:pose)"
+        ),
     )
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     r.add_argument("--quiet", action="store_true", help="print only the output directory")

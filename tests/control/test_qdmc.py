@@ -183,3 +183,24 @@ def test_limits_hold_over_the_whole_horizon(problem):
         cum = u_prev + np.cumsum(plan, axis=0)
         assert np.all(cum <= box + TOL) and np.all(cum >= -box - TOL)
     assert q.fallbacks == 0
+
+
+def test_move_matrix_limits_every_move():
+    """|G du| <= g over the horizon (G: a joint map), and G can change between samples."""
+    a = second_order_mimo(N=80)
+    rng = np.random.default_rng(4)
+    G = rng.normal(size=(6, 3))
+    g = np.full(6, 0.002)
+    q = QDMC(a, 20, 10, R=0.01, move_matrix=G, move_matrix_limit=g)
+    plant = LinearPlant(a)
+    q.reset(np.zeros(3), np.zeros(3))
+    for k in range(60):
+        if k == 30:
+            G = rng.normal(size=(6, 3))
+            q.update_move_matrix(G)
+        q.step(plant.output(), np.tile([0.05, -0.05, 0.02], (20, 1)))
+        plant.moves.append(q.last_move)
+        assert np.all(np.abs(q.planned_moves @ G.T) <= g + TOL)
+    assert q.fallbacks == 0
+    with pytest.raises(ConfigError, match="move_matrix"):
+        q.update_move_matrix(np.ones((5, 3)))

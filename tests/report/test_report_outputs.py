@@ -118,11 +118,11 @@ def _check_png(path: Path, min_w=400, min_h=300, max_side=4000) -> None:
     assert min_w <= w <= max_side and min_h <= h <= max_side, (w, h)
 
 
-def test_write_figures_all_four(result, tmp_path):
+def test_write_figures_all(result, tmp_path):
     out = write_figures(result, tmp_path / "figs")
-    assert set(out) == {"fig4_arms", "fig5_prediction", "fig6_dmc_vs_pid", "fig7_error"}
+    assert set(out) == {"fig4_arms", "fig5_prediction", "fig6_dmc_vs_pid", "fig7_error", "fig8_limits"}
     names = {p.name for p in out.values()}
-    assert names == {"fig4_arms.png", "fig5_prediction.png", "fig6_dmc_vs_pid.png", "fig7_error.png"}
+    assert names == {"fig4_arms.png", "fig5_prediction.png", "fig6_dmc_vs_pid.png", "fig7_error.png", "fig8_limits.png"}
     for p in out.values():
         assert p.parent == tmp_path / "figs"
         _check_png(p)

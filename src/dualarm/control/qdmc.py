@@ -7,6 +7,7 @@ program over the whole control horizon (moves k .. k+M-1)::
     s.t. -du_max <= du(k+j) <= du_max                 (move limits)
          u_min <= u(k-1) + du(k) + ... + du(k+j) <= u_max   (command box)
          y_min - s <= y_P0 + A dU <= y_max + s,  s >= 0    (soft output limits)
+         -g <= G du(k+j) <= g                              (e.g. joint speeds)
 
 with one slack per output shared over the horizon, so the problem is always
 feasible when the move and command limits are.
@@ -59,6 +60,11 @@ class QDMC(DMC):
     u_min, u_max: absolute command box (a workspace box).
     y_min, y_max: soft output limits, violated only at a cost ``slack_weight``
         per squared unit of slack (> 0).
+    move_matrix, move_matrix_limit: a (nc, nu) matrix G and limits g (nc,) >
+        0 with ``|G du(k+j)| <= g`` for every move of the horizon.  G may be
+        changed every sample with :meth:`update_move_matrix` (the closed loop
+        passes the slave's inverse Jacobian, so that ``g`` is the joint move
+        limit: joint speed limit x period).
     """
 
     def __init__(
@@ -77,6 +83,8 @@ class QDMC(DMC):
         y_min=None,
         y_max=None,
         slack_weight: float = 1e4,
+        move_matrix=None,
+        move_matrix_limit=None,
     ):
         super().__init__(step_response, P, M, Q=Q, R=R, h=h, alpha=alpha)
         nu, ny = self.nu, self.ny
@@ -91,6 +99,16 @@ class QDMC(DMC):
         if not (np.isfinite(slack_weight) and slack_weight > 0):
             raise ConfigError(f"must be > 0, got {slack_weight}", "slack_weight")
         self.slack_weight = float(slack_weight)
+        if (move_matrix is None) != (move_matrix_limit is None):
+            raise ConfigError("move_matrix and move_matrix_limit go together", "move_matrix")
+        self._G = None
+        self._g = None
+        if move_matrix is not None:
+            G = np.asarray(move_matrix, dtype=float)
+            if G.ndim != 2 or G.shape[1] != nu or not np.all(np.isfinite(G)):
+                raise ConfigError(f"must be a finite (nc, {nu}) matrix, got shape {G.shape}", "move_matrix")
+            self._G = G.copy()
+            self._g = _limit(move_matrix_limit, G.shape[0], "move_matrix_limit", positive=True)
         self._build_qp()
         self.reset()
 
@@ -118,7 +136,8 @@ class QDMC(DMC):
             S = np.kron(np.ones((P, 1)), np.eye(ny))
             rows.append(np.hstack([self.A, -S]))  # y <= y_max + s
             rows.append(np.hstack([self.A, S]))  # y >= y_min - s
-        self._C = np.ascontiguousarray(np.vstack(rows)) if rows else np.zeros((0, self._n))
+        self._C_fixed = np.vstack(rows) if rows else np.zeros((0, self._n))
+        self._C = self._assemble()
         # simple bounds on [dU; s]
         lb = np.full(self._n, -_INF)
         ub = np.full(self._n, _INF)
@@ -128,8 +147,26 @@ class QDMC(DMC):
         if ns:
             lb[nx:] = 0.0
         self._lb_simple, self._ub_simple = lb, ub
-        self._active = self.du_max is not None or self._has_box or self._has_ylim
+        self._active = self.du_max is not None or self._has_box or self._has_ylim or self._G is not None
         self._sense = np.zeros(self._n + self._C.shape[0], dtype=np.int32)
+
+    def _assemble(self) -> np.ndarray:
+        if self._G is None:
+            return np.ascontiguousarray(self._C_fixed)
+        nx = self.M * self.nu
+        GG = np.zeros((self.M * self._G.shape[0], self._n))
+        GG[:, :nx] = np.kron(np.eye(self.M), self._G)
+        return np.ascontiguousarray(np.vstack([self._C_fixed, GG]))
+
+    def update_move_matrix(self, G) -> None:
+        """Replace G of ``|G du(k+j)| <= g`` (same shape), e.g. the Jacobian at the current joints."""
+        if self._G is None:
+            raise ConfigError("this controller was built without a move_matrix", "move_matrix")
+        G = np.asarray(G, dtype=float)
+        if G.shape != self._G.shape or not np.all(np.isfinite(G)):
+            raise ConfigError(f"must be a finite {self._G.shape} matrix, got {G.shape}", "move_matrix")
+        self._G = G.copy()
+        self._C = self._assemble()
 
     def reset(self, y0=None, u0=None) -> None:
         super().reset(y0, u0)
@@ -167,12 +204,21 @@ class QDMC(DMC):
             hi.append(ymax)
             lo.append(ymin)
             hi.append(np.full(P * ny, _INF))
+        if self._G is not None:
+            g = np.tile(self._g, M)
+            lo.append(-g)
+            hi.append(g)
         return np.concatenate(lo), np.concatenate(hi)
 
     def _safe_move(self) -> np.ndarray:
         du = self._K1 @ self._err
         if self.du_max is not None:
             du = np.clip(du, -self.du_max, self.du_max)
+        if self._G is not None:
+            # scale the move down until |G du| <= g holds
+            r = np.abs(self._G @ du) / self._g
+            if r.max() > 1.0:
+                du = du / r.max()
         u = self._u + du
         if self.u_min is not None:
             u = np.maximum(u, self.u_min)

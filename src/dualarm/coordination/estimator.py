@@ -21,7 +21,12 @@ from dualarm.coordination.sensor import Measurement
 
 
 class MasterEndEstimator:
-    """Estimate of the master end's deviation from its plan (world frame, m)."""
+    """Estimate of the master end's deviation from its plan (world frame).
+
+    ``deviation_m`` (3,) is the position deviation (m); ``deviation_R`` (3x3)
+    the orientation deviation, a rotation applied on the left of the planned
+    orientation (identity when the sensor reports no orientation).
+    """
 
     def __init__(self, compensate_latency: bool = True):
         self.compensate_latency = compensate_latency
@@ -29,15 +34,17 @@ class MasterEndEstimator:
 
     def reset(self, deviation_m=None) -> None:
         self.deviation_m = np.zeros(3) if deviation_m is None else np.array(deviation_m, dtype=float)
+        self.deviation_R = np.eye(3)
         self.age_samples = 0
         self.updates = 0
 
-    def update(self, k: int, meas: Measurement | None, T_w_sensor_at, p_w_me_plan_at) -> np.ndarray:
-        """Fold in a delivered measurement (if any) and return the current deviation estimate (m).
+    def update(self, k: int, meas: Measurement | None, T_w_sensor_at, p_w_me_plan_at, R_w_me_plan_at=None) -> np.ndarray:
+        """Fold in a delivered measurement (if any) and return the current position deviation estimate (m).
 
         ``T_w_sensor_at(j)`` gives the sensor pose in the world at sample j
-        from the slave's recorded joint states; ``p_w_me_plan_at(j)`` gives
-        the master end's planned position at sample j.
+        from the slave's recorded joint states; ``p_w_me_plan_at(j)`` (and
+        ``R_w_me_plan_at(j)``) the master end's planned position (and
+        orientation) at sample j.
         """
         if meas is None:
             self.age_samples += 1
@@ -46,6 +53,8 @@ class MasterEndEstimator:
         T = T_w_sensor_at(j)
         p_me = T[:3, :3] @ meas.position_m + T[:3, 3]
         self.deviation_m = p_me - p_w_me_plan_at(j)
+        if meas.rotation is not None and R_w_me_plan_at is not None:
+            self.deviation_R = (T[:3, :3] @ meas.rotation) @ np.asarray(R_w_me_plan_at(j)).T
         self.age_samples = k - meas.acquired_k
         self.updates += 1
         return self.deviation_m

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from spatialmath import base as smb
 
 
@@ -65,6 +66,25 @@ def rotation_error(R_actual, R_desired) -> np.ndarray:
     return np.asarray(smb.trlog(R, twist=True), dtype=float) if not np.allclose(R, np.eye(3)) else np.zeros(3)
 
 
+def exp_so3(w) -> np.ndarray:
+    """Rotation matrix of a rotation vector (rad), or a stack (n, 3) -> (n, 3, 3)."""
+    return Rotation.from_rotvec(np.asarray(w, dtype=float)).as_matrix()
+
+
+def log_so3(R) -> np.ndarray:
+    """Rotation vector (rad) of a rotation matrix, or a stack (n, 3, 3) -> (n, 3)."""
+    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
+
+
+def rotation_angle(R_a, R_b) -> np.ndarray:
+    """Angle (rad) of the rotation between orientations R_a and R_b (stacks allowed)."""
+    Ra = np.asarray(R_a, dtype=float)
+    Rb = np.asarray(R_b, dtype=float)
+    rel = np.swapaxes(Ra, -1, -2) @ Rb
+    c = (np.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
 @dataclass(frozen=True)
 class FrameChain:
     """The transforms of one dual-arm cell (see the module docstring)."""
@@ -91,4 +111,4 @@ class FrameChain:
         return np.asarray(T_w_st) @ inv(self.T_me_st)
 
 
-__all__ = ["FrameChain", "inv", "is_rigid", "rotation_error", "rpy", "transform"]
+__all__ = ["FrameChain", "exp_so3", "inv", "is_rigid", "log_so3", "rotation_angle", "rotation_error", "rpy", "transform"]

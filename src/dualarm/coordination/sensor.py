@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualarm.coordination.frames import exp_so3
 from dualarm.errors import ConfigError
 
 
@@ -26,6 +27,8 @@ class SensorConfig:
     dropout_probability: chance that an acquisition delivers nothing.
     max_range_m: targets farther than this are not seen (m).
     mount: 4x4 pose of the sensor frame in the slave tool frame (m).
+    orientation_noise_std_rad: standard deviation of the relative orientation
+        noise, a random rotation vector per measurement (rad per axis).
     """
 
     rate_hz: float = 1000.0
@@ -34,10 +37,16 @@ class SensorConfig:
     dropout_probability: float = 0.0
     max_range_m: float = 1.0
     mount: tuple = tuple(map(tuple, np.eye(4)))
+    orientation_noise_std_rad: float = 0.0
 
     @property
     def ideal(self) -> bool:
-        return self.latency_s == 0 and self.noise_std_m == 0 and self.dropout_probability == 0
+        return (
+            self.latency_s == 0
+            and self.noise_std_m == 0
+            and self.dropout_probability == 0
+            and self.orientation_noise_std_rad == 0
+        )
 
 
 @dataclass(frozen=True)
@@ -46,6 +55,7 @@ class Measurement:
 
     acquired_k: int
     position_m: np.ndarray  # master end in the sensor frame (m)
+    rotation: np.ndarray | None = None  # master end orientation in the sensor frame (3x3)
 
 
 class LaserSensor:
@@ -60,6 +70,8 @@ class LaserSensor:
             raise ConfigError(f"must be >= 0, got {config.noise_std_m}", "sensor.noise_std_m")
         if not 0 <= config.dropout_probability < 1:
             raise ConfigError(f"must be in [0, 1), got {config.dropout_probability}", "sensor.dropout_probability")
+        if config.orientation_noise_std_rad < 0:
+            raise ConfigError(f"must be >= 0, got {config.orientation_noise_std_rad}", "sensor.orientation_noise_std_rad")
         if config.max_range_m <= 0:
             raise ConfigError(f"must be > 0, got {config.max_range_m}", "sensor.max_range_m")
         self.config = config
@@ -77,8 +89,12 @@ class LaserSensor:
         self.dropped = 0
         self.out_of_range = 0
 
-    def acquire(self, k: int, T_w_sensor, p_w_target) -> None:
-        """At sample ``k``, look at the target (master end) from the sensor pose, both in the world."""
+    def acquire(self, k: int, T_w_sensor, p_w_target, R_w_target=None) -> None:
+        """At sample ``k``, look at the target (master end) from the sensor pose, both in the world.
+
+        ``R_w_target`` (3x3), when given, is the target's orientation: the
+        measurement then also carries the relative orientation (with noise).
+        """
         if k % self.every:
             return
         T = np.asarray(T_w_sensor)
@@ -88,6 +104,7 @@ class LaserSensor:
         # draw both random numbers every time so the noise sequence does not
         # depend on which samples drop out
         noise = self._rng.normal(0.0, 1.0, 3) * cfg.noise_std_m
+        rot_noise = self._rng.normal(0.0, 1.0, 3) * cfg.orientation_noise_std_rad
         drop = self._rng.random() < cfg.dropout_probability
         if np.linalg.norm(rel) > cfg.max_range_m:
             self.out_of_range += 1
@@ -95,7 +112,12 @@ class LaserSensor:
         if drop:
             self.dropped += 1
             return
-        self._queue.append((k + self.latency_samples, Measurement(k, rel + noise)))
+        R_rel = None
+        if R_w_target is not None:
+            R_rel = T[:3, :3].T @ np.asarray(R_w_target)
+            if cfg.orientation_noise_std_rad > 0:
+                R_rel = exp_so3(rot_noise) @ R_rel
+        self._queue.append((k + self.latency_samples, Measurement(k, rel + noise, R_rel)))
 
     def poll(self, k: int) -> Measurement | None:
         """The newest measurement delivered by sample ``k`` (older ones are discarded), or None."""

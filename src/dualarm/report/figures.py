@@ -38,6 +38,7 @@ FIGURE_FILES = {
     "fig5_prediction": "fig5_prediction.png",
     "fig6_dmc_vs_pid": "fig6_dmc_vs_pid.png",
     "fig7_error": "fig7_error.png",
+    "fig8_limits": "fig8_limits.png",
 }
 
 
@@ -356,11 +357,60 @@ def fig7_error(result, path) -> Path:
     return _save(fig, path)
 
 
+# --------------------------------------------------------------------------- fig. 8
+
+
+def fig8_limits(result, path) -> Path:
+    """Commands against their limits, and the torch orientation error, for every run.
+
+    Top: the fastest command axis, |du|/T (m/s), with the scenario's torch
+    speed limit; middle: the fastest joint command (rad/s) with the joint speed
+    limit; bottom: the angle between torch and its desired orientation (deg).
+    """
+    sc = getattr(result, "scenario", None)
+    lim = getattr(sc, "limits", None)
+    T = float(result.period_s)
+    fig = _new_figure(9.0, 8.0, left=0.13, right=0.95, bottom=0.07, top=0.93, hspace=0.12)
+    axs = _stacked_axes(fig)
+    colors = [C_DMC, "tab:green", C_PID, "tab:purple", "tab:brown"]
+    for j, (name, r) in enumerate(result.runs.items()):
+        col = colors[j % len(colors)]
+        t = np.asarray(r.t_s, dtype=float)
+        cmd = np.asarray(r.command, dtype=float)[:-1]
+        v = np.abs(np.diff(cmd, axis=0)).max(axis=1) / T
+        axs[0].plot(t[1:-1], np.maximum(v, 1e-3), color=col, lw=1.1, label=_label(name))
+        qc = getattr(r, "q_slave_command", None)
+        if qc is not None:
+            qd = np.abs(np.diff(np.asarray(qc)[:-1], axis=0)).max(axis=1) / T
+            axs[1].plot(t[1:-1], np.maximum(qd, 1e-3), color=col, lw=1.1, label=_label(name))
+        oe = getattr(r, "orientation_error_rad", None)
+        if oe is not None:
+            axs[2].plot(t, np.degrees(oe), color=col, lw=1.1, label=_label(name))
+    if lim is not None and getattr(lim, "slave_speed_m_s", None) is not None:
+        axs[0].axhline(lim.slave_speed_m_s, color="k", ls="--", lw=1.0, label="torch speed limit")
+    vmax = getattr(getattr(sc, "servo", None), "max_velocity_rad_s", None)
+    if vmax is not None:
+        axs[1].axhline(vmax, color="k", ls="--", lw=1.0, label="joint speed limit")
+    for ax in axs[:2]:
+        ax.set_yscale("log")
+        ax.set_ylim(bottom=1e-2)
+    axs[0].set_ylabel("max axis command\nspeed (m/s)")
+    axs[1].set_ylabel("max joint command\nspeed (rad/s)")
+    axs[2].set_ylabel("orientation\nerror (deg)")
+    axs[-1].set_xlabel("time (s)")
+    for ax in axs:
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle("Commands against their limits, and torch orientation error")
+    return _save(fig, path)
+
+
 # --------------------------------------------------------------------------- all
 
 
 def write_figures(result, out_dir) -> dict[str, Path]:
-    """Write figures 4-7 into ``out_dir`` (created if needed); returns name -> path."""
+    """Write figures 4-8 into ``out_dir`` (created if needed); returns name -> path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     funcs = {
@@ -368,8 +418,9 @@ def write_figures(result, out_dir) -> dict[str, Path]:
         "fig5_prediction": fig5_prediction,
         "fig6_dmc_vs_pid": fig6_dmc_vs_pid,
         "fig7_error": fig7_error,
+        "fig8_limits": fig8_limits,
     }
     return {name: f(result, out / FIGURE_FILES[name]) for name, f in funcs.items()}
 
 
-__all__ = ["fig4_arms", "fig5_prediction", "fig6_dmc_vs_pid", "fig7_error", "write_figures", "FIGURE_FILES"]
+__all__ = ["fig4_arms", "fig5_prediction", "fig6_dmc_vs_pid", "fig7_error", "fig8_limits", "write_figures", "FIGURE_FILES"]

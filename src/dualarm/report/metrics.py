@@ -70,7 +70,38 @@ def axis_metrics(t_s, reference, actual, transient_s: float, unit_m: float) -> d
     }
 
 
-def run_metrics(run, transient_s: float, unit_m: float) -> dict:
+def limit_metrics(run, scenario) -> dict:
+    """How fast the command moved and how often it broke the scenario's limits (any controller)."""
+    lim = scenario.limits
+    T = scenario.timing.period_s
+    cmd = run.command[:-1]  # row K repeats K-1
+    speed = np.linalg.norm(np.diff(cmd, axis=0), axis=1) / T
+    axis_speed = np.abs(np.diff(cmd, axis=0)) / T
+    out: dict = {"command_speed_max_m_s": float(speed.max()) if speed.size else 0.0}
+    if lim.slave_speed_m_s is not None:
+        out["speed_limit_m_s"] = lim.slave_speed_m_s
+        # the limit holds per axis (a box on the move), as QDMC enforces it
+        out["speed_violations"] = int(np.sum(np.any(axis_speed > lim.slave_speed_m_s * (1 + 1e-6) + 1e-9, axis=1)))
+    if run.q_slave_command is not None:
+        qd = np.abs(np.diff(run.q_slave_command[:-1], axis=0)) / T
+        out["joint_command_speed_max_rad_s"] = float(qd.max()) if qd.size else 0.0
+        vmax = scenario.servo.max_velocity_rad_s
+        out["joint_speed_limit_rad_s"] = vmax
+        out["joint_speed_violations"] = int(np.sum(np.any(qd > vmax * (1 + 1e-6), axis=1)))
+    lo, hi = lim.workspace_min_mm, lim.workspace_max_mm
+    if lo is not None or hi is not None:
+        c = cmd * 1e3
+        bad = np.zeros(len(c), dtype=bool)
+        if lo is not None:
+            bad |= np.any(c < np.asarray(lo) - 1e-6, axis=1)
+        if hi is not None:
+            bad |= np.any(c > np.asarray(hi) + 1e-6, axis=1)
+        out["workspace_violations"] = int(bad.sum())
+    out.update(run.controller_stats)
+    return out
+
+
+def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
     """Metrics of one controller's :class:`~dualarm.sim.result.ControllerRun`."""
     axes = {
         name: axis_metrics(run.t_s, run.reference[:, i], run.actual[:, i], transient_s, unit_m)
@@ -96,7 +127,13 @@ def run_metrics(run, transient_s: float, unit_m: float) -> dict:
         },
         "max_command_move_mm": float(np.abs(np.diff(run.command[:-1], axis=0)).max()) * 1e3 if len(run.command) > 2 else 0.0,
         "sensor": dict(run.sensor_stats),
+        "outputs": run.outputs,
     }
+    if run.orientation_error_rad is not None:
+        od = np.degrees(run.orientation_error_rad[after])
+        out["orientation_error_deg"] = {"rms": float(np.sqrt(np.mean(od**2))), "max": float(od.max())}
+    if scenario is not None:
+        out["limits"] = limit_metrics(run, scenario)
     if has_pred:
         out["one_step_prediction_error_mm"] = {
             "rms": float(np.sqrt(np.mean(np.sum(pred[after[1:]] ** 2, axis=1)))) * 1e3,
@@ -109,7 +146,7 @@ def compute_metrics(result) -> dict:
     sc = result.scenario
     unit = result.unit_m
     tr = sc.run.transient_s
-    controllers = {name: run_metrics(run, tr, unit) for name, run in result.runs.items()}
+    controllers = {name: run_metrics(run, tr, unit, sc) for name, run in result.runs.items()}
     out = {
         "scenario": sc.name,
         "units": {
@@ -119,6 +156,7 @@ def compute_metrics(result) -> dict:
             "time": "s",
             "step_time": "microseconds",
             "overshoot": "fraction of the initial step",
+            "orientation": "deg",
         },
         "samples": int(sc.timing.samples),
         "period_s": float(sc.timing.period_s),
@@ -130,7 +168,7 @@ def compute_metrics(result) -> dict:
         x = m["axes"]["x"]["max_abs_error_after_transient"]
         claims[f"{name}_x_within_band"] = bool(x is not None and x <= 0.05)
         claims[f"{name}_x_within_target"] = bool(x is not None and x <= 0.005)
-    if "dmc" in controllers and "pid" in controllers:
+    if "dmc" in controllers and "pid" in controllers and "axes" in controllers["pid"]:
         claims["dmc_beats_pid_rms"] = all(
             controllers["dmc"]["axes"][a]["rms_error"] < controllers["pid"]["axes"][a]["rms_error"] for a in "xyz"
         )

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dualarm.coordination.frames import FrameChain, inv
+from dualarm.coordination.frames import FrameChain, inv, transform
 from dualarm.coordination.sensor import SensorConfig
 from dualarm.errors import ConfigError, UnreachableTarget
 from dualarm.robot import Arm, DHJoint, JointServo
@@ -50,7 +50,9 @@ class Cell:
     q_slave_home: np.ndarray      # rad
     ref_task: np.ndarray          # (samples + P + 1, 3) desired slave-tool position in the task frame (m)
     R_slave_tool: np.ndarray      # (samples + P + 1, 3, 3) desired slave-tool orientation (world)
+    R_home: np.ndarray            # (3, 3) slave tool orientation at home: orientation outputs are relative to it
     master_plan: np.ndarray       # (samples + P + 1, 4, 4) planned master end pose (world)
+    offset_plan: np.ndarray       # (samples + P + 1, 3) R_me_plan @ t_me_st (world, m)
     q_master_plan: np.ndarray     # (samples + P + 1, 6) IK of the master plan (rad)
     sensor: SensorConfig
     slave_start_task: np.ndarray  # (3,) m
@@ -118,6 +120,20 @@ def _ik_path(arm: Arm, poses: np.ndarray, q0, period_s: float, who: str, check_u
     return out
 
 
+def _check_workspace(sc: Scenario, ref_task: np.ndarray, unit: float) -> None:
+    """The reference must start inside the command box (else no command can follow it)."""
+    lim = sc.limits
+    r1 = ref_task[1] * 1e3  # mm, task frame
+    if lim.workspace_min_mm is not None and np.any(r1 < np.asarray(lim.workspace_min_mm) - 1e-9):
+        raise ConfigError(
+            f"the reference at the first sample {np.round(r1, 3).tolist()} mm is below the workspace box", "limits.workspace_min_mm"
+        )
+    if lim.workspace_max_mm is not None and np.any(r1 > np.asarray(lim.workspace_max_mm) + 1e-9):
+        raise ConfigError(
+            f"the reference at the first sample {np.round(r1, 3).tolist()} mm is above the workspace box", "limits.workspace_max_mm"
+        )
+
+
 def build_cell(sc: Scenario) -> Cell:
     """Build arms, frames and plans, and check that both arms can follow the whole path.
 
@@ -146,12 +162,19 @@ def build_cell(sc: Scenario) -> Cell:
     ks = np.arange(K + P + 1)
     pth = sc.path
     ref_task = paper_reference(ks, pth.x_amplitude, pth.x_period_samples, pth.y, pth.z) * unit
-    R_st = np.repeat(T_home[None, :3, :3], len(ks), axis=0)
+    amp = np.radians(pth.torch_rpy_amplitude_deg)
+    if np.any(amp != 0):
+        phase = np.sin(2 * np.pi * ks / pth.torch_period_samples)
+        R_st = np.array([T_home[:3, :3] @ transform(rpy_rad=amp * ph)[:3, :3] for ph in phase])
+    else:
+        R_st = np.repeat(T_home[None, :3, :3], len(ks), axis=0)
     poses_st = np.repeat(np.eye(4)[None], len(ks), axis=0)
     poses_st[:, :3, :3] = R_st
     poses_st[:, :3, 3] = ref_task @ T_w_task[:3, :3].T + T_w_task[:3, 3]
+    _check_workspace(sc, ref_task, unit)
     T_st_me = inv(chain.T_me_st)
     master_plan = poses_st @ T_st_me
+    offset_plan = master_plan[:, :3, :3] @ chain.T_me_st[:3, 3]
     q_master_plan = _ik_path(master, master_plan, q_m_home, T, "master", K)
     # the slave must be able to follow its desired path too (seeded from home)
     _ik_path(slave, poses_st[: K + 1], q_s_home, T, "slave", K)
@@ -171,6 +194,7 @@ def build_cell(sc: Scenario) -> Cell:
         dropout_probability=sn.dropout_probability,
         max_range_m=sn.max_range_mm * 1e-3,
         mount=tuple(map(tuple, sn.mount.matrix())),
+        orientation_noise_std_rad=math.radians(sn.orientation_noise_std_deg),
     )
     return Cell(
         scenario=sc,
@@ -184,7 +208,9 @@ def build_cell(sc: Scenario) -> Cell:
         q_slave_home=q_s_home,
         ref_task=ref_task,
         R_slave_tool=R_st,
+        R_home=T_home[:3, :3].copy(),
         master_plan=master_plan,
+        offset_plan=offset_plan,
         q_master_plan=q_master_plan,
         sensor=sensor,
         slave_start_task=start,

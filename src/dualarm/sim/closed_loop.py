@@ -2,54 +2,115 @@
 
 Order of one sample k (period T):
 
-1. the slave's tool position y(k) from its joint states (encoders);
+1. the slave tool's pose from its joint states (encoders): the measured
+   output y(k), its position in the task frame (and, for ``pose`` outputs,
+   its orientation as a rotation vector relative to the home orientation);
 2. the laser acquires the master's end relative to the sensor; delivered
    measurements update the master-end deviation estimate (latency
    compensated, :mod:`dualarm.coordination.estimator`);
 3. the reference y_r(k+1..k+P) is the master plan's preview through the
-   relative-pose law, shifted by the estimated deviation;
+   relative-pose law, corrected by the estimated deviation;
 4. the controller returns u(k); the slave's IK and servos move to k+1, the
    master's servos follow their planned joint path (with feedforward).
+
+For ``position`` outputs the torch orientation is commanded open loop: the
+desired orientation of the next sample, straight to IK.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
-from dualarm.control import DMC, PID, tune_pid
+from dualarm.control import DMC, PID, QDMC, tune_pid
 from dualarm.coordination.estimator import MasterEndEstimator
+from dualarm.coordination.frames import exp_so3, log_so3, rotation_angle
 from dualarm.coordination.sensor import LaserSensor
 from dualarm.errors import ConfigError
 from dualarm.sim.cell import Cell, build_cell
 from dualarm.sim.identify import identify_step_response
 from dualarm.sim.result import ControllerRun, SimResult
+from dualarm.task.scenario import parse_controller
 
 SNAPSHOT_EVERY = 100
 
 
+def controller_outputs(name: str, scenario) -> str:
+    """'position' or 'pose' for a controller name such as ``qdmc:pose``."""
+    try:
+        kind, outputs = parse_controller(name)
+    except ValueError as exc:
+        raise ConfigError(str(exc), "controller") from None
+    return outputs or scenario.dmc.outputs
+
+
 def make_controller(name: str, cell: Cell, a: np.ndarray):
-    """Build the named controller from the scenario and the identified (N, 3, 3) model."""
+    """Build the named controller from the scenario and the identified (N, ny, ny) model."""
     sc = cell.scenario
-    if name == "dmc":
-        d = sc.dmc
+    kind, _ = parse_controller(name)
+    ny = a.shape[1]
+    d = sc.dmc
+    if kind == "dmc":
         return DMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha)
-    if name == "pid":
-        p = sc.pid
-        if p.tune:
-            g = tune_pid(np.ascontiguousarray(a[:, 0, 0]), cell.period_s)
-            kp, ki, kd, tf = g.kp, g.ki, g.kd, g.derivative_filter_s
-        else:
-            kp, ki, kd, tf = p.kp, p.ki, p.kd, None
-        return PID(kp, ki, kd, cell.period_s, n_axes=3, derivative_filter_s=tf, du_max=p.max_speed_m_s * cell.period_s)
-    raise ConfigError(f"unknown controller {name!r}; choose dmc or pid", "controller")
+    if kind == "qdmc":
+        return QDMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha, **qdmc_limits(cell, ny))
+    p = sc.pid
+    if p.tune:
+        g = tune_pid(np.ascontiguousarray(a[:, 0, 0]), cell.period_s)
+        kp, ki, kd, tf = g.kp, g.ki, g.kd, g.derivative_filter_s
+    else:
+        kp, ki, kd, tf = p.kp, p.ki, p.kd, None
+    du = np.full(ny, p.max_speed_m_s * cell.period_s)
+    if ny == 6:
+        # the rotational loops: the same gains (the servo response is the same), rate limit 1 rad/s
+        du[3:] = cell.period_s
+    return PID(kp, ki, kd, cell.period_s, n_axes=ny, derivative_filter_s=tf, du_max=du)
 
 
-def run_loop(cell: Cell, controller, name: str, seed: int) -> ControllerRun:
+def qdmc_limits(cell: Cell, ny: int) -> dict:
+    """The QDMC keyword arguments from the scenario's ``[limits]`` (task-frame units: m, rad)."""
+    lim = cell.scenario.limits
+    T = cell.period_s
+    kw: dict = {"slack_weight": lim.slack_weight}
+    inf = np.inf
+    if lim.slave_speed_m_s is not None or lim.slave_angular_speed_deg_s is not None:
+        du = np.full(ny, inf)
+        if lim.slave_speed_m_s is not None:
+            du[:3] = lim.slave_speed_m_s * T
+        if ny == 6 and lim.slave_angular_speed_deg_s is not None:
+            du[3:] = math.radians(lim.slave_angular_speed_deg_s) * T
+        kw["du_max"] = np.where(np.isfinite(du), du, 1e30)
+    for key, arg in (("workspace_min_mm", "u_min"), ("workspace_max_mm", "u_max"), ("output_min_mm", "y_min"), ("output_max_mm", "y_max")):
+        v = getattr(lim, key)
+        if v is not None:
+            full = np.full(ny, -1e30 if arg.endswith("min") else 1e30)
+            full[:3] = np.asarray(v) * 1e-3
+            kw[arg] = full
+    if lim.joint_velocity:
+        kw["move_matrix"] = np.zeros((6, ny))
+        kw["move_matrix_limit"] = np.full(6, cell.scenario.servo.max_velocity_rad_s * lim.joint_velocity_margin * T)
+    return kw
+
+
+def joint_move_matrix(cell: Cell, q, ny: int) -> np.ndarray:
+    """G with dq = G du: the slave's inverse Jacobian at q for task-frame moves (position, or position + rotation)."""
+    J = cell.slave.jacobian(q)
+    Rt = cell.T_w_task[:3, :3]
+    B = np.zeros((6, ny))
+    B[:3, :3] = Rt
+    if ny == 6:
+        B[3:, 3:] = Rt
+    return np.linalg.solve(J, B)
+
+
+def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "position") -> ControllerRun:
     """Run one closed loop over the scenario's samples with ``controller``."""
     K, T = cell.samples, cell.period_s
     P = cell.scenario.dmc.P
+    pose = outputs == "pose"
+    ny = 6 if pose else 3
     slave = cell.slave_plant()
     master = cell.master_plant()
     slave.reset(cell.q_slave_home)
@@ -60,22 +121,36 @@ def run_loop(cell: Cell, controller, name: str, seed: int) -> ControllerRun:
     mount = np.asarray(cell.sensor.mount)
     T_me_st = cell.chain.T_me_st
     R_task = cell.T_w_task[:3, :3]
+    o_task = cell.T_w_task[:3, 3]
+    R0 = cell.R_home
+    p_me_plan = cell.master_plan[:, :3, 3]
+    R_me_plan = cell.master_plan[:, :3, :3]
+    R_st_plan = cell.R_slave_tool
+    off_plan = cell.offset_plan
+    uses_G = isinstance(controller, QDMC) and controller._G is not None
 
     n = K + 1
     reference = np.empty((n, 3))
     actual = np.empty((n, 3))
-    predicted = np.full((n, 3), np.nan)
-    command = np.empty((n, 3))
+    predicted = np.full((n, ny), np.nan)
+    command = np.empty((n, ny))
     master_actual = np.empty((n, 3))
     deviation = np.empty((n, 3))
+    orient_err = np.empty(n)
     q_m = np.empty((n, 6))
     q_s = np.empty((n, 6))
+    q_s_cmd = np.empty((n, 6))
     step_time = np.empty(K)
     snapshots: dict[int, np.ndarray] = {}
     sensor_pose_hist = np.empty((n, 4, 4))
-    master_plan_pos = cell.master_plan[:, :3, 3]
 
-    y0 = cell.world_to_task(slave.tool_pose()[:3, 3])
+    def measured(T_st):
+        p = R_task.T @ (T_st[:3, 3] - o_task)
+        if not pose:
+            return p
+        return np.concatenate([p, R_task.T @ log_so3(T_st[:3, :3] @ R0.T)])
+
+    y0 = measured(slave.tool_pose())
     controller.reset(y0, y0)
     has_pred = hasattr(controller, "prediction")
     if has_pred:
@@ -84,23 +159,35 @@ def run_loop(cell: Cell, controller, name: str, seed: int) -> ControllerRun:
     for k in range(n):
         T_st = slave.tool_pose()
         T_me = master.tool_pose()
-        y = R_task.T @ (T_st[:3, 3] - cell.T_w_task[:3, 3])
-        actual[k] = y
+        y = measured(T_st)
+        actual[k] = y[:3]
         q_s[k] = slave.q
         q_m[k] = master.q
-        reference[k] = cell.world_to_task((T_me @ T_me_st)[:3, 3])
-        master_actual[k] = cell.world_to_task(T_me[:3, 3])
+        T_des = T_me @ T_me_st
+        reference[k] = R_task.T @ (T_des[:3, 3] - o_task)
+        orient_err[k] = rotation_angle(T_st[:3, :3], T_des[:3, :3])
+        master_actual[k] = R_task.T @ (T_me[:3, 3] - o_task)
         T_sensor = T_st @ mount
         sensor_pose_hist[k] = T_sensor
-        sensor.acquire(k, T_sensor, T_me[:3, 3])
+        sensor.acquire(k, T_sensor, T_me[:3, 3], T_me[:3, :3])
         meas = sensor.poll(k)
-        dev_w = estimator.update(k, meas, sensor_pose_hist.__getitem__, master_plan_pos.__getitem__)
-        dev = R_task.T @ dev_w
-        deviation[k] = dev
+        dev_w = estimator.update(k, meas, sensor_pose_hist.__getitem__, p_me_plan.__getitem__, R_me_plan.__getitem__)
+        dev_R = estimator.deviation_R
+        deviation[k] = R_task.T @ dev_w
         if k == K:
             command[k] = command[k - 1]
+            q_s_cmd[k] = q_s_cmd[k - 1]
             break
-        ref = cell.ref_task[k + 1 : k + 1 + P] + dev
+        sl = slice(k + 1, k + 1 + P)
+        # desired torch over the horizon: (deviation applied to the master plan) @ T_me_st
+        p_ref_w = p_me_plan[sl] + dev_w + off_plan[sl] @ dev_R.T
+        ref = (p_ref_w - o_task) @ R_task
+        R_next = dev_R @ R_st_plan[k + 1]
+        if pose:
+            R_ref = dev_R @ R_st_plan[sl] @ R0.T
+            ref = np.hstack([ref, log_so3(R_ref) @ R_task])
+        if uses_G:
+            controller.update_move_matrix(joint_move_matrix(cell, slave.q, ny))
         t0 = time.perf_counter_ns()
         u = controller.step(y, ref)
         step_time[k] = (time.perf_counter_ns() - t0) * 1e-9
@@ -109,24 +196,27 @@ def run_loop(cell: Cell, controller, name: str, seed: int) -> ControllerRun:
             pr = controller.prediction
             predicted[k + 1] = pr[0]
             if k % SNAPSHOT_EVERY == 0:
-                snapshots[k] = pr.copy()
+                snapshots[k] = pr[:, :3].copy()
         T_cmd = np.eye(4)
-        T_cmd[:3, :3] = cell.R_slave_tool[k + 1]
-        T_cmd[:3, 3] = cell.task_to_world(u)
-        slave.command_pose(T_cmd, sample=k + 1, period_s=T)
+        T_cmd[:3, :3] = exp_so3(R_task @ u[3:]) @ R0 if pose else R_next
+        T_cmd[:3, 3] = R_task @ u[:3] + o_task
+        q_s_cmd[k] = slave.solve(T_cmd, sample=k + 1, period_s=T)
+        slave.command_joints(q_s_cmd[k])
         master.command_joints(q_ff[k])
 
-    planned_ref = cell.ref_task[:n].copy()
+    extra = {}
+    if isinstance(controller, QDMC):
+        extra = {"qp_solves": controller.solves, "qp_fallbacks": controller.fallbacks}
     return ControllerRun(
         controller=name,
         t_s=np.arange(n) * T,
         reference=reference,
-        planned_reference=planned_ref,
+        planned_reference=cell.ref_task[:n].copy(),
         actual=actual,
-        predicted=predicted,
-        command=command,
+        predicted=predicted[:, :3].copy(),
+        command=command[:, :3].copy(),
         master_actual=master_actual,
-        master_planned=np.array([cell.world_to_task(p) for p in master_plan_pos[:n]]),
+        master_planned=(p_me_plan[:n] - o_task) @ R_task,
         deviation_estimate=deviation,
         q_master=q_m,
         q_slave=q_s,
@@ -138,30 +228,54 @@ def run_loop(cell: Cell, controller, name: str, seed: int) -> ControllerRun:
             "out_of_range": sensor.out_of_range,
             "estimator_updates": estimator.updates,
         },
+        outputs=outputs,
+        orientation_error_rad=orient_err,
+        command_full=command,
+        q_slave_command=q_s_cmd,
+        controller_stats=extra,
     )
 
 
 def simulate(scenario, controllers: list[str] | None = None) -> SimResult:
     """Run the scenario: identify the slave's step response, then one closed loop per controller.
 
-    ``controllers`` overrides ``scenario.run.controllers``.  Returns a
+    ``controllers`` overrides ``scenario.run.controllers`` (names: dmc, qdmc,
+    pid, each optionally ``:position`` or ``:pose``).  Returns a
     :class:`SimResult` whose ``metrics`` is the dict written to metrics.json.
     """
     from dualarm.report.metrics import compute_metrics
 
-    cell = build_cell(scenario)
     names = list(controllers) if controllers is not None else list(scenario.run.controllers)
-    for nm in names:
-        if nm not in ("dmc", "pid"):
-            raise ConfigError(f"unknown controller {nm!r}; choose dmc or pid", "controller")
-    plant = cell.slave_plant()
-    a = identify_step_response(
-        plant, cell.q_slave_home, scenario.dmc.model_length, scenario.dmc.identification_step_mm * 1e-3, cell.T_w_task[:3, :3]
-    )
+    outs = {nm: controller_outputs(nm, scenario) for nm in names}
+    if len(set(names)) != len(names):
+        raise ConfigError("controllers must not repeat", "controller")
+    cell = build_cell(scenario)
+    d = scenario.dmc
+    models: dict[str, np.ndarray] = {}
+    for o in sorted(set(outs.values())):
+        models[o] = identify_step_response(
+            cell.slave_plant(),
+            cell.q_slave_home,
+            d.model_length,
+            d.identification_step_mm * 1e-3,
+            cell.T_w_task[:3, :3],
+            outputs=o,
+            step_rad=math.radians(d.identification_step_deg),
+        )
     runs = {}
     for nm in names:
+        a = models[outs[nm]]
         ctrl = make_controller(nm, cell, a)
-        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed)
-    result = SimResult(scenario=scenario, runs=runs, metrics={}, step_response=a, unit_m=cell.unit_m, period_s=cell.period_s, cell=cell)
+        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed, outs[nm])
+    result = SimResult(
+        scenario=scenario,
+        runs=runs,
+        metrics={},
+        step_response=models[outs[names[0]]],
+        unit_m=cell.unit_m,
+        period_s=cell.period_s,
+        cell=cell,
+        step_responses=models,
+    )
     result.metrics = compute_metrics(result)
     return result

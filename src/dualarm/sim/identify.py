@@ -17,27 +17,46 @@ import numpy as np
 from dualarm.errors import ConfigError
 
 
-def identify_step_response(plant, q_home, N: int, step_m: float = 1e-3, R_task=None) -> np.ndarray:
-    """Identify the (N, 3, 3) Cartesian step response of ``plant`` around ``q_home``.
+def identify_step_response(
+    plant, q_home, N: int, step_m: float = 1e-3, R_task=None, outputs: str = "position", step_rad: float = np.radians(0.1)
+) -> np.ndarray:
+    """Identify the Cartesian step response of ``plant`` around ``q_home``.
 
-    ``R_task`` (3x3) is the task frame's rotation in the world: steps are made
-    along the task axes and responses expressed in them (identity = world).
+    ``outputs = "position"`` gives (N, 3, 3); ``"pose"`` gives (N, 6, 6) with
+    three more inputs and outputs: the tool orientation as a rotation vector
+    (rad, task axes) relative to its orientation at ``q_home``; the rotation
+    steps are ``step_rad`` about each task axis.  ``R_task`` (3x3) is the task
+    frame's rotation in the world (identity = world axes).
     """
+    from dualarm.coordination.frames import exp_so3, log_so3
+
     if step_m <= 0:
         raise ConfigError(f"must be > 0, got {step_m}", "dmc.identification_step_mm")
+    if step_rad <= 0:
+        raise ConfigError(f"must be > 0, got {step_rad}", "dmc.identification_step_deg")
     R = np.eye(3) if R_task is None else np.asarray(R_task, dtype=float)
+    n = 6 if outputs == "pose" else 3
     q_home = np.asarray(q_home, dtype=float)
-    a = np.zeros((N, 3, 3))
+    a = np.zeros((N, n, n))
     T0 = plant.arm.fk(q_home)
     p0 = R.T @ T0[:3, 3]
-    for j in range(3):
+    R0 = T0[:3, :3]
+    for j in range(n):
         plant.reset(q_home)
         T = T0.copy()
-        T[:3, 3] = T0[:3, 3] + R[:, j] * step_m
+        if j < 3:
+            T[:3, 3] = T0[:3, 3] + R[:, j] * step_m
+            size = step_m
+        else:
+            T[:3, :3] = exp_so3(R[:, j - 3] * step_rad) @ R0
+            size = step_rad
         q_cmd = plant.solve(T)
         for i in range(N):
             plant.command_joints(q_cmd)
-            a[i, :, j] = (R.T @ plant.tool_pose()[:3, 3] - p0) / step_m
+            Tk = plant.tool_pose()
+            a[i, :3, j] = (R.T @ Tk[:3, 3] - p0) / size
+            if n == 6:
+                a[i, 3:, j] = R.T @ log_so3(Tk[:3, :3] @ R0.T) / size
     plant.reset(q_home)
     return a
 

@@ -30,6 +30,11 @@ class ControllerRun:
     step_time_s: np.ndarray         # (K,) wall time of each controller step (s)
     prediction_snapshots: dict[int, np.ndarray] = field(default_factory=dict)  # k -> (P, 3) y(k+1..k+P|k)
     sensor_stats: dict = field(default_factory=dict)
+    outputs: str = "position"                    # controlled output: "position" or "pose"
+    orientation_error_rad: np.ndarray | None = None  # (K+1,) angle between torch and its desired orientation
+    command_full: np.ndarray | None = None       # (K+1, ny) the whole command (position; rotation vector)
+    q_slave_command: np.ndarray | None = None    # (K+1, 6) joint commands of the slave (IK solutions, rad)
+    controller_stats: dict = field(default_factory=dict)  # e.g. QP solves and fallbacks
 
     @property
     def error(self) -> np.ndarray:
@@ -44,10 +49,11 @@ class SimResult:
     scenario: object                # the validated Scenario
     runs: dict[str, ControllerRun]
     metrics: dict
-    step_response: np.ndarray       # (N, 3, 3) identified model
+    step_response: np.ndarray       # (N, ny, ny) identified model of the first run's outputs
     unit_m: float                   # one paper unit in metres
     period_s: float
     cell: object = None             # the built Cell (arms, frames), for drawing
+    step_responses: dict = field(default_factory=dict)  # outputs ("position"/"pose") -> model
 
     def __getitem__(self, name: str) -> ControllerRun:
         return self.runs[name]

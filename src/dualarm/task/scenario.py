@@ -128,6 +128,10 @@ class PaperPath(_Model):
     y: float = -0.8
     z: float = 0.8
     start: Vec3 = [0.0, 0.0, 0.0]
+    #: torch orientation change along the path: roll, pitch, yaw amplitudes
+    #: (deg, in the torch frame) of a sine of period ``torch_period_samples``
+    torch_rpy_amplitude_deg: Vec3 = [0.0, 0.0, 0.0]
+    torch_period_samples: PositiveFloat = 2000.0
 
 
 class SensorSpec(_Model):
@@ -139,6 +143,7 @@ class SensorSpec(_Model):
     dropout_probability: Annotated[float, Field(ge=0, lt=1)] = 0.0
     max_range_mm: PositiveFloat = 300.0
     mount: Pose = Pose()
+    orientation_noise_std_deg: Annotated[float, Field(ge=0)] = 0.0
     compensate_latency: bool = True
 
 
@@ -157,6 +162,9 @@ class DMCSpec(_Model):
     alpha: Annotated[float, Field(ge=0, lt=1)] = 0.0
     model_length: Annotated[int, Field(ge=1)] = 300
     identification_step_mm: PositiveFloat = 1.0
+    identification_step_deg: PositiveFloat = 0.1
+    #: controlled output: the torch position (3) or position and orientation (6)
+    outputs: Literal["position", "pose"] = "position"
 
     @field_validator("Q", "R", mode="before")
     @classmethod
@@ -164,7 +172,7 @@ class DMCSpec(_Model):
         def ok(x):
             return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
 
-        if ok(v) or (isinstance(v, list) and len(v) == 3 and all(ok(x) for x in v)):
+        if ok(v) or (isinstance(v, list) and len(v) in (3, 6) and all(ok(x) for x in v)):
             return float(v) if not isinstance(v, list) else [float(x) for x in v]
         vals = v if isinstance(v, list) else [v]
         nums = [x for x in vals if isinstance(x, (int, float)) and not isinstance(x, bool)]
@@ -172,7 +180,7 @@ class DMCSpec(_Model):
             raise ValueError("must be finite")
         if len(nums) == len(vals) and any(x <= 0 for x in nums):
             raise ValueError("must be greater than 0")
-        raise ValueError("must be a positive number or 3 positive numbers (x, y, z)")
+        raise ValueError("must be a positive number, 3 (x, y, z) or 6 (x, y, z, rx, ry, rz) positive numbers")
 
     @model_validator(mode="after")
     def _horizons(self):
@@ -180,6 +188,11 @@ class DMCSpec(_Model):
             raise ValueError(f"P={self.P} must be >= M={self.M}")
         if self.model_length < self.P:
             raise ValueError(f"model_length={self.model_length} must be >= P={self.P}")
+        ny = 6 if self.outputs == "pose" else 3
+        for name in ("Q", "R"):
+            v = getattr(self, name)
+            if isinstance(v, list) and len(v) != ny:
+                raise ValueError(f"{name} has {len(v)} values; outputs = {self.outputs!r} needs 1 or {ny}")
         return self
 
 
@@ -197,8 +210,54 @@ class PIDSpec(_Model):
     kd: Annotated[float, Field(ge=0)] = 0.0
 
 
+class LimitsSpec(_Model):
+    """What the slave may do; enforced by QDMC (and reported for every controller).
+
+    slave_speed_m_s: Cartesian speed limit of the torch (move limit
+        ``slave_speed_m_s * period_s`` per sample and axis).
+    slave_angular_speed_deg_s: the same for orientation (pose outputs).
+    workspace_min_mm, workspace_max_mm: command box in the task frame (mm).
+    output_min_mm, output_max_mm: soft limits on the torch position (mm),
+        violated only at the cost ``slack_weight``.
+    joint_velocity: enforce the joint speed limit (servo.max_velocity_rad_s x
+        joint_velocity_margin) through the slave's Jacobian, linearised each sample.
+    """
+
+    slave_speed_m_s: PositiveFloat | None = None
+    slave_angular_speed_deg_s: PositiveFloat | None = None
+    workspace_min_mm: Vec3 | None = None
+    workspace_max_mm: Vec3 | None = None
+    output_min_mm: Vec3 | None = None
+    output_max_mm: Vec3 | None = None
+    slack_weight: PositiveFloat = 1.0e4
+    joint_velocity: bool = False
+    joint_velocity_margin: Annotated[float, Field(gt=0, le=1)] = 0.9
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        for lo, hi in (("workspace_min_mm", "workspace_max_mm"), ("output_min_mm", "output_max_mm")):
+            a, b = getattr(self, lo), getattr(self, hi)
+            if a is not None and b is not None and any(x > y for x, y in zip(a, b)):
+                raise ValueError(f"{lo} {a} exceeds {hi} {b}")
+        return self
+
+
+CONTROLLER_KINDS = ("dmc", "qdmc", "pid")
+
+
+def parse_controller(name: str) -> tuple[str, str | None]:
+    """``"qdmc:pose"`` -> ("qdmc", "pose"); the suffix overrides ``dmc.outputs``."""
+    kind, _, outputs = name.partition(":")
+    if kind not in CONTROLLER_KINDS or outputs not in ("", "position", "pose"):
+        raise ValueError(
+            f"unknown controller {name!r}; use dmc, qdmc or pid, optionally with :position or :pose"
+        )
+    return kind, outputs or None
+
+
 class RunSpec(_Model):
-    controllers: list[Literal["dmc", "pid"]] = ["dmc", "pid"]
+    #: controllers to run: dmc, qdmc, pid, each optionally ``:position`` / ``:pose``
+    controllers: list[str] = ["dmc", "pid"]
     transient_s: Annotated[float, Field(ge=0)] = 0.3
 
     @field_validator("controllers")
@@ -208,6 +267,8 @@ class RunSpec(_Model):
             raise ValueError("at least one controller is needed")
         if len(set(v)) != len(v):
             raise ValueError("controllers must not repeat")
+        for name in v:
+            parse_controller(name)
         return v
 
 
@@ -226,6 +287,7 @@ class Scenario(_Model):
     sensor: SensorSpec = SensorSpec()
     dmc: DMCSpec = DMCSpec()
     pid: PIDSpec = PIDSpec()
+    limits: LimitsSpec = LimitsSpec()
     run: RunSpec = RunSpec()
 
     @model_validator(mode="after")
@@ -323,4 +385,4 @@ def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> t
     return data, source
 
 
-__all__ = ["Scenario", "load_scenario", "preset_names", "scenario_from_dict"]
+__all__ = ["CONTROLLER_KINDS", "Scenario", "load_scenario", "parse_controller", "preset_names", "scenario_from_dict"]

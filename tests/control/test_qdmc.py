@@ -116,7 +116,17 @@ def test_fallback_is_counted_and_safe(monkeypatch):
     a = first_order(40, 4.0)
     q = QDMC(a, 10, 5, R=0.1, du_max=0.05, u_min=-0.2, u_max=0.2)
     q.reset(0.0, 0.0)
-    monkeypatch.setattr(mod.daqp, "solve", lambda *args, **kw: (np.full(q._n, np.nan), 0.0, -1, {}))
+    class Failing:
+        def setup(self, *args, **kw):
+            return 0, 0.0
+
+        def update(self, *args, **kw):
+            return 0
+
+        def solve(self):
+            return np.full(q._n, np.nan), 0.0, -1, {}
+
+    monkeypatch.setattr(mod.daqp, "Model", Failing)
     u = q.step(0.0, np.ones(10))
     assert q.fallbacks == 1 and q.last_status == -1
     assert u == pytest.approx(0.05)  # the clipped unconstrained move

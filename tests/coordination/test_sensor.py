@@ -94,3 +94,41 @@ def test_estimator_uses_sensor_pose_of_the_acquisition_instant():
     # no measurement: the estimate is held and ages
     np.testing.assert_allclose(good.update(k + 1, None, poses.__getitem__, plan.__getitem__), true_dev)
     assert good.age_samples == 6
+
+
+def test_relative_orientation_and_its_noise():
+    from dualarm.coordination.frames import exp_so3, log_so3, rotation_angle
+
+    R_sensor = exp_so3([0.1, -0.3, 0.2])
+    R_target = exp_so3([0.5, 0.1, -0.2])
+    s = LaserSensor(SensorConfig(), T)
+    s.acquire(0, _pose(R_sensor), [0.0, 0.0, 0.05], R_target)
+    m = s.poll(0)
+    np.testing.assert_allclose(R_sensor @ m.rotation, R_target, atol=1e-12)
+    noisy = LaserSensor(SensorConfig(orientation_noise_std_rad=1e-3), T, seed=1)
+    angles = []
+    for k in range(3000):
+        noisy.acquire(k, _pose(R_sensor), [0.0, 0.0, 0.05], R_target)
+        mk = noisy.poll(k)
+        angles.append(log_so3(mk.rotation @ (R_sensor.T @ R_target).T))
+    # each rotation-vector component has the configured standard deviation
+    assert np.std(np.array(angles), axis=0) == pytest.approx([1e-3] * 3, rel=0.05)
+    assert rotation_angle(R_target, R_target) == pytest.approx(0.0, abs=1e-7)
+
+
+def _pose(R):
+    Tm = np.eye(4)
+    Tm[:3, :3] = R
+    return Tm
+
+
+def test_estimator_orientation_deviation():
+    from dualarm.coordination.frames import exp_so3
+
+    R_plan = exp_so3([0.0, 0.2, 0.0])
+    dev = exp_so3([0.01, 0.0, -0.02])  # the master is off its planned orientation by this
+    R_sensor = exp_so3([0.3, 0.0, 0.1])
+    m = Measurement(3, np.zeros(3), R_sensor.T @ (dev @ R_plan))
+    e = MasterEndEstimator(True)
+    e.update(5, m, lambda j: _pose(R_sensor), lambda j: np.zeros(3), lambda j: R_plan)
+    np.testing.assert_allclose(e.deviation_R, dev, atol=1e-12)

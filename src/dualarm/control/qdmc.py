@@ -15,7 +15,12 @@ feasible when the move and command limits are.
 Solver: daqp, a dense dual active-set solver.  The problem is small and dense
 (M*nu = 150 variables for the paper) and its Hessian and constraint matrix
 never change, which is exactly the case dual active-set methods are made for;
-each sample is warm-started from the previous solution shifted by one move.
+the workspace (``daqp.Model``) is set up once and each sample only updates
+the linear term and the bounds (and the constraint matrix when the joint map
+G changes), warm-started from the previous sample's active set.  Measured
+here on the paper's problem (3 axes, P = M = 50, move and box limits):
+re-solving from scratch with ``daqp.solve`` took about 500 us a step, the
+persistent workspace about 210 us (median; see bench/RESULTS.md).
 A status other than optimal is never ignored: the controller applies a safe
 move (the unconstrained move clipped to the move and command limits), counts
 the event in :attr:`QDMC.fallbacks` and keeps the last status in
@@ -167,12 +172,16 @@ class QDMC(DMC):
             raise ConfigError(f"must be a finite {self._G.shape} matrix, got {G.shape}", "move_matrix")
         self._G = G.copy()
         self._C = self._assemble()
+        self._C_changed = True
 
     def reset(self, y0=None, u0=None) -> None:
         super().reset(y0, u0)
         if hasattr(self, "_n"):
             self._x = np.zeros(self._n)
             self._dU = np.zeros(self.M * self.nu)
+            # a fresh solver workspace: reset() must forget the old active set
+            self._model = None
+            self._C_changed = False
             self.fallbacks = 0
             self.last_status = 1
             self.solves = 0
@@ -239,11 +248,16 @@ class QDMC(DMC):
             f = np.zeros(self._n)
             f[:nx] = -self._AtQ @ self._err
             lo, hi = self._bounds()
-            # warm start: last plan shifted by one move
-            x0 = np.zeros(self._n)
-            x0[: nx - self.nu] = self._x[self.nu : nx]
-            x0[nx:] = self._x[nx:]
-            x, _, flag, info = daqp.solve(self._H, f, self._C, hi, lo, self._sense, primal_start=x0)
+            if self._model is None:
+                self._model = daqp.Model()
+                self._model.setup(self._H, f, self._C, hi, lo, self._sense)
+            elif self._C_changed:
+                self._model.update(f=f, A=self._C, bupper=hi, blower=lo)
+            else:
+                # the active set of the last solve is the warm start
+                self._model.update(f=f, bupper=hi, blower=lo)
+            self._C_changed = False
+            x, _, flag, info = self._model.solve()
             self.solves += 1
             self.last_status = int(flag)
             self.last_iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0

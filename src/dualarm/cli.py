@@ -1,4 +1,4 @@
-"""Command line: ``dualarm run | presets | validate``.
+"""Command line: ``dualarm run | presets | validate | calibrate``.
 
 A thin shell: it parses arguments, calls the library, prints a table and
 writes files.  Errors in the input end with one line on stderr and exit code
@@ -59,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
         description="Load and validate a scenario (schema, units, horizons) and check that both arms can reach the whole path.",
     )
     v.add_argument("scenario", help="preset name or path to a scenario .toml file")
+    from dualarm import cli_calibrate
+
+    cli_calibrate.add_parser(sub)
     return p
 
 
@@ -121,8 +124,8 @@ def _cmd_validate(args) -> int:
     from dualarm.sim.cell import build_cell
 
     sc = load_scenario(args.scenario)
-    build_cell(sc)
-    print(f"{args.scenario}: valid ({sc.timing.samples} samples, both arms reach the whole path)")
+    cell = build_cell(sc)
+    print(f"{args.scenario}: valid ({cell.samples} samples, both arms reach the whole path)")
     return 0
 
 
@@ -131,6 +134,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         _parser().print_help()
         return 2
+    if args.command == "calibrate":
+        from dualarm import cli_calibrate
+
+        return cli_calibrate.run(args)
     try:
         return {"run": _cmd_run, "presets": _cmd_presets, "validate": _cmd_validate}[args.command](args)
     except DualArmError as exc:

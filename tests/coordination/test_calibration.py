@@ -276,13 +276,17 @@ def test_few_points_warn_and_result_is_frozen():
     p_mb, p_sb, _ = simulate_points(H, 4, SIGMA, seed=9)
     res = calibrate(p_sb, p_mb)
     assert isinstance(res, CalibrationResult)
-    assert any("outliers cannot be detected" in w for w in res.warnings)
+    assert any("too few to detect outliers" in w for w in res.warnings)
+    assert res.n_inliers == 4 and res.threshold_m == math.inf
     with pytest.raises(AttributeError):
         res.outliers = (1,)
     with pytest.raises(ValueError):
         res.H_mb_sb[0, 0] = 2.0
     three = calibrate(p_sb[:3], p_mb[:3])
     assert three.translation_uncertainty_mm is None and three.rotation_uncertainty_deg is None
+    # five points are enough to single out one gross error
+    p_mb, p_sb, rows = simulate_points(H, 5, SIGMA, n_outliers=1, seed=9)
+    assert calibrate(p_sb, p_mb).outliers == (int(rows[0]),)
 
 
 # ----------------------------------------------------------------- simulate_points
@@ -398,6 +402,16 @@ def test_toml_fragment_round_trips_through_frames_transform(rpy_deg):
     assert set(pose) == {"xyz_m", "rpy_deg"}
     np.testing.assert_allclose(transform(pose["xyz_m"], np.radians(pose["rpy_deg"])), res.H_mb_sb, atol=1e-12)
     np.testing.assert_allclose(res.H_mb_sb, H, atol=1e-9)
+
+
+def test_rpy_zyx_inverts_frames_transform():
+    from dualarm.coordination.calibration import rpy_zyx
+    from dualarm.coordination.frames import rpy
+
+    for R in Rotation.random(200, rng=np.random.default_rng(1)).as_matrix():
+        ang = rpy_zyx(R)
+        np.testing.assert_allclose(transform((0, 0, 0), ang)[:3, :3], R, atol=1e-14)
+        np.testing.assert_allclose(ang, rpy(np.block([[R, np.zeros((3, 1))], [0, 0, 0, 1]])), atol=1e-7)
 
 
 def test_toml_fragment_loads_as_scenario_frames(tmp_path):

@@ -57,3 +57,31 @@ def test_is_rigid_rejects_non_rigid():
     T[0, 0] = 1.1
     assert not is_rigid(T)
     assert not is_rigid(np.diag([1, 1, -1, 1.0]))
+
+
+def test_log_so3_matches_scipy_everywhere():
+    from scipy.spatial.transform import Rotation
+
+    from dualarm.coordination.frames import exp_so3, log_so3
+
+    rng = np.random.default_rng(9)
+    rots = Rotation.random(500, random_state=3)
+    ref = rots.as_rotvec()
+    np.testing.assert_allclose(log_so3(rots.as_matrix()), ref, atol=1e-9)
+    # tiny angles and angles near pi
+    for th in (0.0, 1e-9, 1e-5, 0.3, np.pi - 1e-2, np.pi - 1e-4):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        np.testing.assert_allclose(log_so3(exp_so3(th * axis)), th * axis, atol=1e-9)
+
+
+def test_exp_so3_matches_scipy():
+    from scipy.spatial.transform import Rotation
+
+    from dualarm.coordination.frames import exp_so3
+
+    w = np.random.default_rng(2).normal(size=(200, 3))
+    w[0] = 0.0
+    w[1] = [1e-10, 0, 0]
+    np.testing.assert_allclose(exp_so3(w), Rotation.from_rotvec(w).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(exp_so3(w[5]), Rotation.from_rotvec(w[5]).as_matrix(), atol=1e-12)

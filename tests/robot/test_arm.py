@@ -112,3 +112,22 @@ def test_servo_validation(field, kwargs):
     args = dict(n=6, natural_frequency_hz=8.0, damping=0.7, period_s=1e-3) | kwargs
     with pytest.raises(ConfigError, match=field):
         JointServo(**args)
+
+
+def test_fast_path_equals_the_public_api():
+    """The adapter calls the toolbox's C++ kernels directly; they must agree with ets.eval/jacob0/ik_LM."""
+    rng = np.random.default_rng(5)
+    arm = Arm("UR5", base=transform([0.2, 0.1, 0.0], [0.0, 0.0, 0.4]), tool=transform([0, 0, 0.1]))
+    assert arm.fast
+    for _ in range(10):
+        q = rng.uniform(-2, 2, 6)
+        np.testing.assert_allclose(arm.fk(q), arm._ets.eval(q), atol=1e-14)
+        np.testing.assert_allclose(arm.jacobian(q), arm._ets.jacob0(q), atol=1e-14)
+        T = arm.fk(q)
+        q0 = q + rng.normal(0, 0.05, 6)
+        fast = arm.ik(T, q0)
+        sol = arm._ets.ik_LM(T, q0=q0, ilimit=60, slimit=1, tol=0.5e-18, joint_limits=True)
+        assert sol.success
+        np.testing.assert_allclose(fast, sol.q, atol=1e-10)
+    arm.fast = False
+    np.testing.assert_allclose(arm.fk(q), arm._ets.eval(q), atol=0)

@@ -94,7 +94,7 @@ def test_identified_step_response_is_the_servo_response(paper):
 def test_prediction_tracks_the_actual(paper):
     """Fig. 5: the one-step prediction and the actual trajectory agree closely once the servos leave their limits."""
     run = paper["dmc"]
-    k0 = int(paper.scenario.run.transient_s / paper.period_s)
+    k0 = int(paper.transient_s / paper.period_s)
     d = np.abs(run.predicted[k0:] - run.actual[k0:]).max()
     assert d < 1e-5  # m; during the initial steps the joint limits make it up to ~0.5 mm
 

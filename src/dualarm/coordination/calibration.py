@@ -56,6 +56,9 @@ THRESHOLD_SIGMAS = 5.0
 #: most minimal samples RANSAC draws (all triples are tried when there are fewer)
 MAX_RANSAC_SAMPLES = 2000
 
+#: fewer points than this: no outlier rejection (one wrong point cannot be told from the others)
+MIN_POINTS_FOR_REJECTION = 5
+
 METHODS = ("ransac", "lstsq")
 
 
@@ -196,10 +199,6 @@ def _rms_sigma(res: np.ndarray) -> float:
     return math.sqrt(float(np.sum(res**2)) / (3 * n - 6)) if 3 * n > 6 else 0.0
 
 
-#: median of the chi-square distribution with 3 degrees of freedom (squared 3-D residual norm / sigma^2)
-_CHI2_3_MEDIAN = 2.3659738843753377
-
-
 def _hypotheses(a, b, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Exact fits to minimal 3-point samples: all triples when there are at most
     MAX_RANSAC_SAMPLES, else that many drawn with ``rng``; near-degenerate triangles skipped."""
@@ -233,16 +232,23 @@ def _best(a, b, R, t, cost) -> tuple[float, np.ndarray]:
 
 
 def _lmeds_sigma(a, b, R, t) -> float:
-    """Least-median-of-squares scale: per-axis sigma from the smallest median squared residual norm.
+    """Least-median-of-squares scale: per-axis sigma from the hypothesis with the smallest
+    h-th smallest squared residual norm, ``h = N // 2 + 2`` (Rousseeuw's choice for 3-point
+    samples: robust to just under half the points being outliers).
 
-    Robust to up to half the points being outliers; ``(1 + 5 / (N - 3))`` is
-    Rousseeuw's small-sample correction for 3 fitted points.
+    A sample's 3 points fit it exactly, so the h-th value is the (h - 3)-th of the other
+    N - 3; it is scaled by that quantile of chi-square(3).  The exact fit through only 3
+    points makes the others' residuals larger than the noise, so this tends to
+    overestimate sigma -- the refinement in :func:`calibrate` re-estimates it.
     """
+    from scipy.stats import chi2
+
     n = a.shape[0]
     if n <= 3:
         return 0.0
-    med, _ = _best(a, b, R, t, lambda r2: np.median(r2, axis=1))
-    return (1.0 + 5.0 / (n - 3)) * math.sqrt(med / _CHI2_3_MEDIAN)
+    h = min(n // 2 + 2, n)
+    q2, _ = _best(a, b, R, t, lambda r2: np.partition(r2, h - 1, axis=1)[:, h - 1])
+    return math.sqrt(q2 / float(chi2.ppf((h - 3.5) / (n - 3), 3)))
 
 
 def _msac(a, b, R, t, threshold: float) -> np.ndarray:
@@ -300,6 +306,16 @@ class CalibrationResult:
         return int(np.count_nonzero(self.inlier_mask))
 
 
+def _rotation_angle(R: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad) of rotation matrices (..., 3, 3); atan2 form, accurate for tiny angles too."""
+    s = 0.5 * np.linalg.norm(
+        np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1),
+        axis=-1,
+    )
+    c = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+    return np.arctan2(s, c)
+
+
 def _bootstrap(a, b, n_bootstrap: int, R0, t0, rng) -> tuple[float | None, float | None]:
     n = a.shape[0]
     if n_bootstrap <= 0 or n < 4:
@@ -314,8 +330,7 @@ def _bootstrap(a, b, n_bootstrap: int, R0, t0, rng) -> tuple[float | None, float
         return None, None
     R, t = _kabsch(A[ok], B[ok])
     dt = np.linalg.norm(t - t0, axis=1)
-    cos = (np.trace(R @ R0.T, axis1=1, axis2=2) - 1.0) / 2.0
-    ang = np.arccos(np.clip(cos, -1.0, 1.0))
+    ang = _rotation_angle(R @ R0.T)
     return float(np.sqrt(np.mean(dt**2)) * 1e3), float(np.degrees(np.sqrt(np.mean(ang**2))))
 
 
@@ -346,7 +361,8 @@ def calibrate(
     re-estimated from the inliers' residuals as the larger of 1.4826 * MAD of
     the components and their RMS (the MAD alone is inefficient: with 20 points
     it underestimates sigma by 30 % often enough to reject good points).
-    ``method="lstsq"``: one least-squares fit on all points, nothing rejected.
+    ``method="lstsq"``, or fewer than 5 points (too few to tell which one is
+    wrong): one least-squares fit on all points, nothing rejected.
 
     Uncertainties: ``n_bootstrap`` least-squares refits on inliers resampled
     with replacement (``seed``); 0 skips them.  Deterministic for a given seed.
@@ -368,7 +384,8 @@ def calibrate(
     auto = outlier_threshold_m is None
     mask = np.ones(n, dtype=bool)
 
-    if method == "ransac":
+    reject = method == "ransac" and n >= MIN_POINTS_FOR_REJECTION
+    if reject:
         Rh, th = _hypotheses(a, b, rng)
         if auto:
             sigma = _lmeds_sigma(a, b, Rh, th)
@@ -413,8 +430,10 @@ def calibrate(
     n_in = int(np.count_nonzero(mask))
 
     warnings = []
-    if method == "ransac" and n < 5:
-        warnings.append(f"only {n} points: outliers cannot be detected; touch at least 6")
+    if method == "ransac" and not reject:
+        warnings.append(
+            f"only {n} points: too few to detect outliers (need {MIN_POINTS_FOR_REJECTION}), all are used; touch at least 6"
+        )
     if n_in < 6:
         warnings.append(f"only {n_in} points used: the fit has little redundancy and the uncertainties are unreliable")
     if len(outliers) * 3 > n:
@@ -498,14 +517,15 @@ def read_points_csv(path) -> tuple[np.ndarray, np.ndarray]:
         raise _err(f"{p}: empty file (expected a header with the columns {','.join(COLUMNS)})", "points")
     header_line, header = lines[0]
     names = [h.strip() for h in header]
-    col = {}
     for c in COLUMNS:
-        where = [j for j, h in enumerate(names) if h == c]
-        if not where:
+        if c not in names:
             raise _err(
                 f"{p}: missing column {c} (the header must contain {','.join(COLUMNS)}; found {','.join(names)})",
                 c,
             )
+    col = {}
+    for c in COLUMNS:
+        where = [j for j, h in enumerate(names) if h == c]
         if len(where) > 1:
             raise _err(f"{p}: column {c} appears {len(where)} times in the header", c)
         col[c] = where[0]
@@ -601,10 +621,28 @@ def simulate_points(
 
 
 # ------------------------------------------------------------------ output
-def _rpy_deg(H) -> np.ndarray:
-    from dualarm.coordination.frames import rpy
+def rpy_zyx(R) -> np.ndarray:
+    """Roll, pitch, yaw (rad) with ``R = Rz(yaw) Ry(pitch) Rx(roll)``, the convention of
+    :func:`dualarm.coordination.frames.transform`, accurate up to and at gimbal lock.
 
-    return np.degrees(rpy(H))
+    Pitch comes from atan2 (not asin, which loses half the digits near +-90 deg),
+    yaw from the first column, and roll from what is left, ``Ry(p)^T Rz(y)^T R``,
+    so ``transform(0, rpy_zyx(R))`` reproduces R to rounding even where yaw and
+    roll are not separately determined (there roll absorbs yaw's error).
+    """
+    R = np.asarray(R, dtype=float)[:3, :3]
+    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    M = Ry.T @ Rz.T @ R  # ~ Rx(roll)
+    roll = math.atan2(M[2, 1] - M[1, 2], M[1, 1] + M[2, 2])
+    return np.array([roll, pitch, yaw])
+
+
+def _rpy_deg(H) -> np.ndarray:
+    return np.degrees(rpy_zyx(H))
 
 
 def _fmt(v: float) -> str:
@@ -684,6 +722,7 @@ __all__ = [
     "read_points_csv",
     "result_to_json",
     "result_to_toml",
+    "rpy_zyx",
     "simulate_points",
     "write_points_csv",
 ]

@@ -10,7 +10,13 @@ Latency therefore only ages the deviation estimate; the slave's own motion is
 never mixed with an old measurement, so latency costs accuracy but not
 stability.  The naive alternative (``compensate_latency=False``) combines the
 late measurement with the *current* sensor pose; it closes the slave's loop
-through the delay and goes unstable at about 10 ms here.
+through the delay; measured here it degrades to 3.6 mm RMS at 50 ms.
+
+With ``rate_filter_hz`` set, the deviation's rate is estimated too, by a
+fading-memory alpha-beta tracker over the measurements (bandwidth about
+``rate_filter_hz``), and the deviation is carried forward linearly: to now
+(over the latency) and over the controller's horizon.  A master that
+vibrates or drifts is then followed without the lag of a held estimate.
 """
 
 from __future__ import annotations
@@ -28,15 +34,36 @@ class MasterEndEstimator:
     orientation (identity when the sensor reports no orientation).
     """
 
-    def __init__(self, compensate_latency: bool = True):
+    def __init__(self, compensate_latency: bool = True, rate_filter_hz: float | None = None, period_s: float = 1e-3):
         self.compensate_latency = compensate_latency
+        self.rate_filter_hz = rate_filter_hz
+        self.period_s = period_s
         self.reset()
 
     def reset(self, deviation_m=None) -> None:
         self.deviation_m = np.zeros(3) if deviation_m is None else np.array(deviation_m, dtype=float)
         self.deviation_R = np.eye(3)
+        #: estimated rate of the position deviation (m/s), zero without the rate filter
+        self.rate_m_s = np.zeros(3)
+        self._filt = None  # (acquired_k, deviation at acquisition, rate)
         self.age_samples = 0
         self.updates = 0
+
+    def _track(self, j: int, d_meas: np.ndarray) -> None:
+        """Fading-memory alpha-beta update with a measurement acquired at sample j."""
+        T = self.period_s
+        if self._filt is None:
+            self._filt = (j, d_meas.copy(), np.zeros(3))
+            return
+        j0, d0, v0 = self._filt
+        dt = max(j - j0, 1) * T
+        # discount per update so that the tracker's bandwidth is about rate_filter_hz
+        theta = np.exp(-2.0 * np.pi * self.rate_filter_hz * dt)
+        alpha = 1.0 - theta**2
+        beta = (1.0 - theta) ** 2
+        d_pred = d0 + v0 * dt
+        r = d_meas - d_pred
+        self._filt = (j, d_pred + alpha * r, v0 + (beta / dt) * r)
 
     def update(self, k: int, meas: Measurement | None, T_w_sensor_at, p_w_me_plan_at, R_w_me_plan_at=None) -> np.ndarray:
         """Fold in a delivered measurement (if any) and return the current position deviation estimate (m).
@@ -48,11 +75,21 @@ class MasterEndEstimator:
         """
         if meas is None:
             self.age_samples += 1
+            if self._filt is not None:
+                j0, d0, v0 = self._filt
+                self.deviation_m = d0 + v0 * (k - j0) * self.period_s
             return self.deviation_m
         j = meas.acquired_k if self.compensate_latency else k
         T = T_w_sensor_at(j)
         p_me = T[:3, :3] @ meas.position_m + T[:3, 3]
-        self.deviation_m = p_me - p_w_me_plan_at(j)
+        d = p_me - p_w_me_plan_at(j)
+        if self.rate_filter_hz is None:
+            self.deviation_m = d
+        else:
+            self._track(meas.acquired_k, d)
+            j0, d0, v0 = self._filt
+            self.rate_m_s = v0
+            self.deviation_m = d0 + v0 * (k - j0) * self.period_s
         if meas.rotation is not None and R_w_me_plan_at is not None:
             self.deviation_R = (T[:3, :3] @ meas.rotation) @ np.asarray(R_w_me_plan_at(j)).T
         self.age_samples = k - meas.acquired_k

@@ -91,7 +91,10 @@ def _stacked_axes(fig: Figure):
 
 
 def _transient_s(result) -> float | None:
-    """``result.scenario.run.transient_s`` or None if the result has no scenario."""
+    """The result's transient end (s), else ``scenario.run.transient_s``, else None."""
+    tr = getattr(result, "transient_s", None)
+    if tr is not None:
+        return float(tr)
     try:
         return float(result.scenario.run.transient_s)
     except (AttributeError, TypeError, ValueError):

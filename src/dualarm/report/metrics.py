@@ -145,12 +145,12 @@ def compute_metrics(result) -> dict:
     """The metrics dict of a :class:`~dualarm.sim.result.SimResult` (what goes to metrics.json)."""
     sc = result.scenario
     unit = result.unit_m
-    tr = sc.run.transient_s
+    tr = result.transient_s if result.transient_s is not None else (sc.run.transient_s or 0.3)
     controllers = {name: run_metrics(run, tr, unit, sc) for name, run in result.runs.items()}
     out = {
         "scenario": sc.name,
         "units": {
-            "length": "paper unit",
+            "length": "paper unit" if sc.path.kind == "paper" else "mm",
             "paper_unit_m": unit,
             "lengths_mm": "keys ending in _mm are in millimetres",
             "time": "s",
@@ -158,11 +158,14 @@ def compute_metrics(result) -> dict:
             "overshoot": "fraction of the initial step",
             "orientation": "deg",
         },
-        "samples": int(sc.timing.samples),
+        "samples": int(len(next(iter(result.runs.values())).t_s) - 1),
         "period_s": float(sc.timing.period_s),
         "transient_s": float(tr),
         "controllers": controllers,
     }
+    if sc.path.kind != "paper":
+        out["seam"] = {"kind": sc.path.kind, "start_ramp_s": tr}
+        return out
     claims = {"x_band_paper_units": 0.05, "x_target_paper_units": 0.005}
     for name, m in controllers.items():
         x = m["axes"]["x"]["max_abs_error_after_transient"]

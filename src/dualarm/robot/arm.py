@@ -17,6 +17,11 @@ import numpy as np
 import roboticstoolbox as rtb
 from roboticstoolbox import ET, ETS
 
+try:  # the toolbox's compiled kernels, called without its per-call Python checks (5x faster)
+    from roboticstoolbox.ets.fknm import _c_ETS_fkine, _c_ETS_jacob0, _c_IK_LM_c
+except ImportError:  # pragma: no cover - a toolbox without the compiled extension
+    _c_ETS_fkine = _c_ETS_jacob0 = _c_IK_LM_c = None
+
 from dualarm.errors import ConfigError, UnreachableTarget
 from dualarm.robot.models import MODEL_NAMES
 
@@ -76,15 +81,33 @@ class Arm:
         self.q_nominal = np.asarray(getattr(robot, "qn", np.zeros(6)), dtype=float)
         # link geometry for drawing: frame origins of every joint (see link_points)
         self._robot = robot
+        # fast path: the same C++ routines as ets.eval / jacob0 / ik_LM, minus
+        # the argument handling of the Python wrappers (checked equal in the tests)
+        self._fknm = getattr(self._ets, "_fknm", None)
+        self.fast = self._fknm is not None and _c_ETS_fkine is not None
 
     # ------------------------------------------------------------ kinematics
     def fk(self, q) -> np.ndarray:
         """Tool pose in the world frame, 4x4 homogeneous transform (m)."""
-        return self._ets.eval(np.asarray(q, dtype=float))
+        q = np.ascontiguousarray(q, dtype=float)
+        if self.fast:
+            return _c_ETS_fkine(self._fknm, q, None, None, False)
+        return self._ets.eval(q)
 
     def jacobian(self, q) -> np.ndarray:
         """Geometric Jacobian of the tool in the world frame, (6, n): [v (m/s); w (rad/s)] per rad/s."""
-        return self._ets.jacob0(np.asarray(q, dtype=float))
+        q = np.ascontiguousarray(q, dtype=float)
+        if self.fast:
+            return _c_ETS_jacob0(self._fknm, q, None)
+        return self._ets.jacob0(q)
+
+    def _ik_lm(self, T, q0, ilimit: int, tol_E: float):
+        """(q, success, residual) from the toolbox's LM solver, one search from q0, joint limits on."""
+        if self.fast:
+            q, ok, _it, _se, res = _c_IK_LM_c(self._fknm, T, q0, ilimit, 1, tol_E, True, None, 1.0, "chan")
+            return np.asarray(q, dtype=float), bool(ok), float(res)
+        sol = self._ets.ik_LM(T, q0=q0, ilimit=ilimit, slimit=1, tol=tol_E, joint_limits=True)
+        return np.asarray(sol.q, dtype=float), bool(sol.success), float(sol.residual)
 
     def manipulability(self, q) -> float:
         """Yoshikawa manipulability sqrt(det(J J^T)) of the full 6x6 Jacobian."""
@@ -104,20 +127,22 @@ class Arm:
         solution within ``tol_m`` (position, and the same number in rad for
         orientation) is found.
         """
-        T = np.asarray(T_world, dtype=float)
-        q0 = np.asarray(q0, dtype=float)
+        T = np.ascontiguousarray(T_world, dtype=float)
+        q0 = np.ascontiguousarray(q0, dtype=float)
+        if T.shape != (4, 4) or q0.shape != (self.n,):
+            raise ConfigError(f"need a 4x4 target and {self.n} seed angles, got {T.shape} and {q0.shape}", "ik")
         # the toolbox's tolerance is on E = 0.5 e'e
         tol_E = 0.5 * tol_m**2
-        sol = self._ets.ik_LM(T, q0=q0, ilimit=max_iterations, slimit=1, tol=tol_E, joint_limits=True)
-        if not sol.success:
+        q, ok, res = self._ik_lm(T, q0, max_iterations, tol_E)
+        if not ok:
             # one more attempt with a larger budget and a slightly perturbed seed
-            sol = self._ets.ik_LM(T, q0=q0 + 1e-3, ilimit=4 * max_iterations, slimit=1, tol=tol_E, joint_limits=True)
-        if not sol.success:
+            q, ok, res = self._ik_lm(T, q0 + 1e-3, 4 * max_iterations, tol_E)
+        if not ok:
             raise UnreachableTarget(
                 f"{self.name}: no IK solution within joint limits for target position "
-                f"{np.round(T[:3, 3], 4).tolist()} m (residual {sol.residual:.2e})"
+                f"{np.round(T[:3, 3], 4).tolist()} m (residual {res:.2e})"
             )
-        return np.asarray(sol.q, dtype=float)
+        return q
 
     def link_points(self, q) -> np.ndarray:
         """World positions (m) of the base, every joint frame and the tool: (n + 2, 3), for drawing."""

@@ -56,6 +56,9 @@ class Cell:
     q_master_plan: np.ndarray     # (samples + P + 1, 6) IK of the master plan (rad)
     sensor: SensorConfig
     slave_start_task: np.ndarray  # (3,) m
+    T_me_st_path: np.ndarray      # (samples + P + 1, 4, 4) master end <- torch, per sample (seams vary it)
+    transient_s: float            # metrics "after the transient" start here (s)
+    disturbance_w: np.ndarray     # (samples + 1, 3) unplanned master-end displacement (world, m)
 
     def servo(self) -> JointServo:
         s = self.scenario.servo
@@ -134,6 +137,78 @@ def _check_workspace(sc: Scenario, ref_task: np.ndarray, unit: float) -> None:
         )
 
 
+def _min_twist(R: np.ndarray) -> np.ndarray:
+    """Keep each torch's z axis; choose x closest to the first torch's x (no spin about the torch axis).
+
+    A welding torch is symmetric about its axis, so the seam frame's twist
+    (a full turn on a circle) need not reach the slave's wrist.
+    """
+    x_ref = R[0, :, 0]
+    z = R[:, :, 2]
+    x = x_ref[None, :] - (z @ x_ref)[:, None] * z
+    norm = np.linalg.norm(x, axis=1)
+    bad = norm < 1e-6
+    if np.any(bad):  # the axis swung onto the reference: fall back to the seam frame's own x
+        x[bad] = R[bad, :, 0]
+        norm[bad] = np.linalg.norm(x[bad], axis=1)
+    x /= norm[:, None]
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=2)
+
+
+def _seam_geometry(sc: Scenario):
+    """The seam object (workpiece frame, m) from the scenario."""
+    from dualarm.task import seams
+
+    pth = sc.path
+    mm = 1e-3
+    nrm = pth.normal
+    try:
+        if pth.kind == "line":
+            return seams.line_seam(np.array(pth.start_mm) * mm, np.array(pth.end_mm) * mm, normal=nrm)
+        if pth.kind == "arc":
+            return seams.arc_seam(
+                np.array(pth.center_mm) * mm, pth.radius_mm * mm, math.radians(pth.start_angle_deg), math.radians(pth.sweep_deg), normal=nrm
+            )
+        if pth.kind == "circle":
+            return seams.circle_seam(np.array(pth.center_mm) * mm, pth.radius_mm * mm, normal=nrm, start_angle_rad=math.radians(pth.start_angle_deg))
+        if pth.kind == "spline":
+            return seams.spline_seam(np.array(pth.points_mm) * mm, normal=nrm)
+        return seams.polyline_seam_from_csv(pth.file, frame=pth.frame.matrix(), normal=nrm, smooth=pth.smooth)
+    except ConfigError as exc:
+        msg = str(exc)
+        if pth.kind == "csv":
+            raise ConfigError(msg) from None
+        field = exc.field or ""
+        field = {"start_m": "start_mm", "end_m": "end_mm", "radius_m": "radius_mm", "sweep_rad": "sweep_deg", "points_m": "points_mm"}.get(field, field)
+        e = ConfigError(f"path.{field}: {msg.split(': ', 1)[-1]}" if field else msg)
+        e.field = f"path.{field}"
+        raise e from None
+
+
+def _disturbance(sc: Scenario, n: int, T: float, R_w_wp: np.ndarray) -> np.ndarray:
+    """Master-end disturbance in the world (m), (n, 3): vibration plus seeded OU drift."""
+    d = sc.disturbance
+    out = np.zeros((n, 3))
+    t = np.arange(n) * T
+    if d.vibration_amplitude_mm > 0:
+        u = np.asarray(d.vibration_direction, dtype=float)
+        u = u / np.linalg.norm(u)
+        out += (d.vibration_amplitude_mm * 1e-3) * np.sin(2 * np.pi * d.vibration_frequency_hz * t)[:, None] * u[None, :]
+    if d.drift_std_mm > 0:
+        rng = np.random.default_rng(sc.seed + 7919)
+        a = math.exp(-T / d.drift_time_constant_s)
+        sig = d.drift_std_mm * 1e-3
+        x = np.zeros(3)
+        w = rng.normal(0.0, 1.0, (n, 3)) * sig * math.sqrt(1 - a * a)
+        drift = np.empty((n, 3))
+        for k in range(n):
+            drift[k] = x
+            x = a * x + w[k]
+        out += drift
+    return out @ R_w_wp.T
+
+
 def build_cell(sc: Scenario) -> Cell:
     """Build arms, frames and plans, and check that both arms can follow the whole path.
 
@@ -141,7 +216,6 @@ def build_cell(sc: Scenario) -> Cell:
     is out of reach or near a singularity.
     """
     T = sc.timing.period_s
-    K = sc.timing.samples
     P = sc.dmc.P
     chain = FrameChain(
         sc.frames.world_to_master_base.matrix(),
@@ -156,36 +230,82 @@ def build_cell(sc: Scenario) -> Cell:
         if not arm.within_limits(q):
             raise ConfigError("home posture is outside the joint limits", f"{who}.home_q_deg")
     T_home = slave.fk(q_s_home)
-    T_w_task = np.eye(4)
-    T_w_task[:3, 3] = T_home[:3, 3]
-    unit = sc.path.unit_m
-    ks = np.arange(K + P + 1)
     pth = sc.path
-    ref_task = paper_reference(ks, pth.x_amplitude, pth.x_period_samples, pth.y, pth.z) * unit
-    amp = np.radians(pth.torch_rpy_amplitude_deg)
-    if np.any(amp != 0):
-        phase = np.sin(2 * np.pi * ks / pth.torch_period_samples)
-        R_st = np.array([T_home[:3, :3] @ transform(rpy_rad=amp * ph)[:3, :3] for ph in phase])
+    if pth.kind == "paper":
+        K = sc.samples
+        unit = pth.unit_m
+        ks = np.arange(K + P + 1)
+        ref_task = paper_reference(ks, pth.x_amplitude, pth.x_period_samples, pth.y, pth.z) * unit
+        amp = np.radians(pth.torch_rpy_amplitude_deg)
+        if np.any(amp != 0):
+            phase = np.sin(2 * np.pi * ks / pth.torch_period_samples)
+            R_st = np.array([T_home[:3, :3] @ transform(rpy_rad=amp * ph)[:3, :3] for ph in phase])
+        else:
+            R_st = np.repeat(T_home[None, :3, :3], len(ks), axis=0)
+        T_w_task = np.eye(4)
+        T_w_task[:3, 3] = T_home[:3, 3]
+        _check_workspace(sc, ref_task, unit)
+        poses_st = np.repeat(np.eye(4)[None], len(ks), axis=0)
+        poses_st[:, :3, :3] = R_st
+        poses_st[:, :3, 3] = ref_task @ T_w_task[:3, :3].T + T_w_task[:3, 3]
+        T_me_st_path = np.repeat(chain.T_me_st[None], len(ks), axis=0)
+        master_plan = poses_st @ inv(chain.T_me_st)
+        transient = 0.3 if sc.run.transient_s is None else sc.run.transient_s
+        R_w_wp = np.eye(3)
     else:
-        R_st = np.repeat(T_home[None, :3, :3], len(ks), axis=0)
-    poses_st = np.repeat(np.eye(4)[None], len(ks), axis=0)
-    poses_st[:, :3, :3] = R_st
-    poses_st[:, :3, 3] = ref_task @ T_w_task[:3, :3].T + T_w_task[:3, 3]
-    _check_workspace(sc, ref_task, unit)
-    T_st_me = inv(chain.T_me_st)
-    master_plan = poses_st @ T_st_me
-    offset_plan = master_plan[:, :3, :3] @ chain.T_me_st[:3, 3]
-    q_master_plan = _ik_path(master, master_plan, q_m_home, T, "master", K)
-    # the slave must be able to follow its desired path too (seeded from home)
-    _ik_path(slave, poses_st[: K + 1], q_s_home, T, "slave", K)
-    start = np.asarray(pth.start, dtype=float) * unit
-    if np.linalg.norm(start) > 0:
-        T_start = T_home.copy()
-        T_start[:3, 3] = T_home[:3, 3] + T_w_task[:3, :3] @ start
+        from dualarm.task import seams
+
+        unit = 1e-3  # seams report lengths in mm
+        seam = _seam_geometry(sc)
+        prof = seams.time_law_profile(seam.length_m, pth.speed_mm_s * 1e-3, pth.accel_mm_s2 * 1e-3, T)
+        s_k = np.asarray(prof.s_m)
+        n_motion = len(s_k)
+        K = n_motion - 1 + int(round(sc.timing.dwell_s / T))
+        if sc.timing.samples is not None:
+            if sc.timing.samples < n_motion - 1:
+                raise ConfigError(
+                    f"{sc.timing.samples} samples are shorter than the seam's motion ({n_motion - 1} samples)", "timing.samples"
+                )
+            K = sc.timing.samples
+        s_all = np.concatenate([s_k, np.full(K + P + 1 - n_motion, s_k[-1])]) if K + P + 1 > n_motion else s_k[: K + P + 1]
+        T_w_wp = master.fk(q_m_home)  # workpiece frame: the master end at home
+        R_w_wp = T_w_wp[:3, :3]
+        frames_w = T_w_wp @ seams.seam_poses(seam, s_all)
+        torch = seams.torch_poses(
+            frames_w, seams.torch_offset(pth.stand_off_mm * 1e-3, math.radians(pth.work_angle_deg), math.radians(pth.travel_angle_deg))
+        )
+        torch[:, :3, :3] = _min_twist(torch[:, :3, :3])
+        master_plan = np.repeat(np.eye(4)[None], len(s_all), axis=0)
+        master_plan[:, :3, :3] = R_w_wp
+        master_plan[:, :3, 3] = frames_w[:, :3, 3]
+        T_me_st_path = np.linalg.inv(master_plan) @ torch
+        poses_st = torch
+        R_st = torch[:, :3, :3].copy()
         try:
-            q_s_home = slave.ik(T_start, q_s_home)
+            q_s_home = slave.ik(torch[0], q_s_home)
         except UnreachableTarget:
-            raise ConfigError("slave start is out of reach", "path.start") from None
+            raise ConfigError("the slave cannot reach the torch pose at the seam's start", "path") from None
+        T_w_task = np.eye(4)
+        T_w_task[:3, 3] = torch[0, :3, 3]
+        ref_task = (torch[:, :3, 3] - T_w_task[:3, 3]) @ T_w_task[:3, :3]
+        _check_workspace(sc, ref_task, unit)
+        transient = prof.ramp_s if sc.run.transient_s is None else sc.run.transient_s
+        if transient >= K * T:
+            raise ConfigError("the start ramp is longer than the run", "run.transient_s")
+    offset_plan = np.einsum("kij,kj->ki", master_plan[:, :3, :3], T_me_st_path[:, :3, 3])
+    q_master_plan = _ik_path(master, master_plan, q_m_home, T, "master", K)
+    # the slave must be able to follow its desired path too (seeded from its start)
+    _ik_path(slave, poses_st[: K + 1], q_s_home, T, "slave", K)
+    start = np.zeros(3)
+    if pth.kind == "paper":
+        start = np.asarray(pth.start, dtype=float) * unit
+        if np.linalg.norm(start) > 0:
+            T_start = T_home.copy()
+            T_start[:3, 3] = T_home[:3, 3] + T_w_task[:3, :3] @ start
+            try:
+                q_s_home = slave.ik(T_start, q_s_home)
+            except UnreachableTarget:
+                raise ConfigError("slave start is out of reach", "path.start") from None
     sn = sc.sensor
     sensor = SensorConfig(
         rate_hz=sn.rate_hz,
@@ -208,10 +328,13 @@ def build_cell(sc: Scenario) -> Cell:
         q_slave_home=q_s_home,
         ref_task=ref_task,
         R_slave_tool=R_st,
-        R_home=T_home[:3, :3].copy(),
+        R_home=slave.fk(q_s_home)[:3, :3].copy() if pth.kind != "paper" else T_home[:3, :3].copy(),
         master_plan=master_plan,
         offset_plan=offset_plan,
         q_master_plan=q_master_plan,
         sensor=sensor,
         slave_start_task=start,
+        T_me_st_path=T_me_st_path,
+        transient_s=float(transient),
+        disturbance_w=_disturbance(sc, K + 1, T, R_w_wp),
     )

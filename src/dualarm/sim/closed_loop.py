@@ -117,9 +117,12 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     master.reset(cell.q_master_plan[0])
     q_ff = cell.master_feedforward()
     sensor = LaserSensor(cell.sensor, T, seed=seed)
-    estimator = MasterEndEstimator(cell.scenario.sensor.compensate_latency)
+    sn = cell.scenario.sensor
+    estimator = MasterEndEstimator(sn.compensate_latency, sn.deviation_rate_filter_hz or None, T)
+    horizon_s = np.arange(1, P + 1)[:, None] * T
     mount = np.asarray(cell.sensor.mount)
-    T_me_st = cell.chain.T_me_st
+    T_me_st_path = cell.T_me_st_path
+    dist = cell.disturbance_w
     R_task = cell.T_w_task[:3, :3]
     o_task = cell.T_w_task[:3, 3]
     R0 = cell.R_home
@@ -159,11 +162,12 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     for k in range(n):
         T_st = slave.tool_pose()
         T_me = master.tool_pose()
+        T_me[:3, 3] += dist[k]  # what the plan does not know (vibration, drift)
         y = measured(T_st)
         actual[k] = y[:3]
         q_s[k] = slave.q
         q_m[k] = master.q
-        T_des = T_me @ T_me_st
+        T_des = T_me @ T_me_st_path[k]
         reference[k] = R_task.T @ (T_des[:3, 3] - o_task)
         orient_err[k] = rotation_angle(T_st[:3, :3], T_des[:3, :3])
         master_actual[k] = R_task.T @ (T_me[:3, 3] - o_task)
@@ -180,7 +184,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
             break
         sl = slice(k + 1, k + 1 + P)
         # desired torch over the horizon: (deviation applied to the master plan) @ T_me_st
-        p_ref_w = p_me_plan[sl] + dev_w + off_plan[sl] @ dev_R.T
+        p_ref_w = p_me_plan[sl] + dev_w + off_plan[sl] @ dev_R.T + horizon_s * estimator.rate_m_s
         ref = (p_ref_w - o_task) @ R_task
         R_next = dev_R @ R_st_plan[k + 1]
         if pose:
@@ -276,6 +280,7 @@ def simulate(scenario, controllers: list[str] | None = None) -> SimResult:
         period_s=cell.period_s,
         cell=cell,
         step_responses=models,
+        transient_s=cell.transient_s,
     )
     result.metrics = compute_metrics(result)
     return result

@@ -54,6 +54,7 @@ class SimResult:
     period_s: float
     cell: object = None             # the built Cell (arms, frames), for drawing
     step_responses: dict = field(default_factory=dict)  # outputs ("position"/"pose") -> model
+    transient_s: float | None = None  # metrics "after the transient" start here (s)
 
     def __getitem__(self, name: str) -> ControllerRun:
         return self.runs[name]

@@ -109,8 +109,13 @@ class FramesSpec(_Model):
 
 
 class TimingSpec(_Model):
+    """Sampling.  ``samples``: the paper path's length (default 2000); for a
+    seam the run lasts the seam's motion plus ``dwell_s`` at rest, and
+    ``samples``, if given, must not be shorter than that."""
+
     period_s: PositiveFloat = 0.001
-    samples: Annotated[int, Field(ge=10)] = 2000
+    samples: Annotated[int, Field(ge=10)] | None = None
+    dwell_s: Annotated[float, Field(ge=0)] = 0.2
 
 
 class PaperPath(_Model):
@@ -134,6 +139,83 @@ class PaperPath(_Model):
     torch_period_samples: PositiveFloat = 2000.0
 
 
+class SeamPath(_Model):
+    """A weld seam for the master's end, in the workpiece frame (mm).
+
+    The workpiece frame is the master end's frame at its home posture: origin
+    at the master's end (the workpiece point), z the surface normal towards
+    the torch.  Kinds and their keys:
+
+    line: ``start_mm``, ``end_mm``; arc: ``center_mm``, ``radius_mm``,
+    ``start_angle_deg``, ``sweep_deg``; circle: ``center_mm``, ``radius_mm``,
+    ``start_angle_deg``; spline: ``points_mm`` (a smooth curve through them);
+    csv: ``file`` (columns x, y, z in metres, optional roll, pitch, yaw in
+    degrees; relative to the scenario file), ``frame`` (pose of the file's
+    frame in the workpiece frame), ``smooth``.
+
+    Motion: ``speed_mm_s`` with smooth acceleration ramps of ``accel_mm_s2``
+    at start and end.  Torch: ``stand_off_mm`` from the seam point along the
+    normal, tilted by ``work_angle_deg`` (about the seam tangent) and
+    ``travel_angle_deg`` (along the seam; positive = drag), turned into the
+    seam-varying relative transform master end <- torch.
+    """
+
+    kind: Literal["line", "arc", "circle", "spline", "csv"]
+    start_mm: Vec3 | None = None
+    end_mm: Vec3 | None = None
+    center_mm: Vec3 | None = None
+    radius_mm: float | None = None
+    start_angle_deg: float = 0.0
+    sweep_deg: float | None = None
+    points_mm: list[Vec3] | None = None
+    file: str | None = None
+    frame: Pose = Pose()
+    smooth: bool = False
+    normal: Vec3 = [0.0, 0.0, 1.0]
+    speed_mm_s: PositiveFloat = 20.0
+    accel_mm_s2: PositiveFloat = 200.0
+    stand_off_mm: Annotated[float, Field(ge=0)] = 15.0
+    work_angle_deg: Annotated[float, Field(gt=-90, lt=90)] = 0.0
+    travel_angle_deg: Annotated[float, Field(gt=-90, lt=90)] = 0.0
+
+    @model_validator(mode="after")
+    def _needs(self):
+        need = {
+            "line": ("start_mm", "end_mm"),
+            "arc": ("center_mm", "radius_mm", "sweep_deg"),
+            "circle": ("center_mm", "radius_mm"),
+            "spline": ("points_mm",),
+            "csv": ("file",),
+        }[self.kind]
+        for key in need:
+            if getattr(self, key) is None:
+                raise ValueError(f"a {self.kind} seam needs {key}")
+        return self
+
+
+class DisturbanceSpec(_Model):
+    """What moves the master's end that its plan does not know (workpiece frame).
+
+    A vibration ``vibration_amplitude_mm * sin(2 pi f t)`` along
+    ``vibration_direction``, and a slow random drift: on every axis a
+    first-order (Ornstein-Uhlenbeck) process of stationary standard deviation
+    ``drift_std_mm`` and time constant ``drift_time_constant_s``, seeded.
+    """
+
+    vibration_amplitude_mm: Annotated[float, Field(ge=0)] = 0.0
+    vibration_frequency_hz: PositiveFloat = 2.0
+    vibration_direction: Vec3 = [0.0, 0.0, 1.0]
+    drift_std_mm: Annotated[float, Field(ge=0)] = 0.0
+    drift_time_constant_s: PositiveFloat = 2.0
+
+    @field_validator("vibration_direction")
+    @classmethod
+    def _nonzero(cls, v):
+        if math.sqrt(sum(x * x for x in v)) < 1e-12:
+            raise ValueError("must not be the zero vector")
+        return v
+
+
 class SensorSpec(_Model):
     """The laser distance sensor on the slave's end."""
 
@@ -145,6 +227,9 @@ class SensorSpec(_Model):
     mount: Pose = Pose()
     orientation_noise_std_deg: Annotated[float, Field(ge=0)] = 0.0
     compensate_latency: bool = True
+    #: estimate the master's deviation rate too (bandwidth, Hz) and carry the
+    #: deviation forward linearly over latency and horizon; 0 = hold it
+    deviation_rate_filter_hz: Annotated[float, Field(ge=0)] = 0.0
 
 
 class DMCSpec(_Model):
@@ -256,9 +341,12 @@ def parse_controller(name: str) -> tuple[str, str | None]:
 
 
 class RunSpec(_Model):
+    """``transient_s``: metrics "after the transient" start here (s); default
+    0.3 s on the paper path and the end of the start ramp on a seam."""
+
     #: controllers to run: dmc, qdmc, pid, each optionally ``:position`` / ``:pose``
     controllers: list[str] = ["dmc", "pid"]
-    transient_s: Annotated[float, Field(ge=0)] = 0.3
+    transient_s: Annotated[float, Field(ge=0)] | None = None
 
     @field_validator("controllers")
     @classmethod
@@ -279,7 +367,7 @@ class Scenario(_Model):
     description: str = ""
     seed: int = 0
     timing: TimingSpec = TimingSpec()
-    path: PaperPath = PaperPath()
+    path: Annotated[PaperPath | SeamPath, Field(discriminator="kind")] = PaperPath()
     master: ArmSpec = ArmSpec()
     slave: ArmSpec = ArmSpec()
     servo: ServoSpec = ServoSpec()
@@ -288,6 +376,7 @@ class Scenario(_Model):
     dmc: DMCSpec = DMCSpec()
     pid: PIDSpec = PIDSpec()
     limits: LimitsSpec = LimitsSpec()
+    disturbance: DisturbanceSpec = DisturbanceSpec()
     run: RunSpec = RunSpec()
 
     @model_validator(mode="after")
@@ -296,9 +385,15 @@ class Scenario(_Model):
             raise ValueError(
                 f"sensor.rate_hz={self.sensor.rate_hz} exceeds the control rate {1.0 / self.timing.period_s:g} Hz"
             )
-        if self.run.transient_s >= self.timing.samples * self.timing.period_s:
-            raise ValueError("run.transient_s must be shorter than the run")
+        if self.path.kind == "paper" and self.run.transient_s is not None:
+            if self.run.transient_s >= self.samples * self.timing.period_s:
+                raise ValueError("run.transient_s must be shorter than the run")
         return self
+
+    @property
+    def samples(self) -> int:
+        """Samples of the paper path (``timing.samples`` or 2000); seams: see :class:`TimingSpec`."""
+        return self.timing.samples if self.timing.samples is not None else 2000
 
 
 # --------------------------------------------------------------------- loading
@@ -308,9 +403,20 @@ def preset_names() -> list[str]:
     return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
 
 
+_PATH_KINDS = ("paper", "line", "arc", "circle", "spline", "csv")
+
+
+def _loc(err) -> str:
+    """Dotted key of an error, without pydantic's union tags (``path.line.end_mm`` -> ``path.end_mm``)."""
+    loc = list(err["loc"])
+    if len(loc) > 1 and loc[0] == "path" and loc[1] in _PATH_KINDS:
+        del loc[1]
+    return ".".join(str(p) for p in loc)
+
+
 def _format_validation_error(exc: ValidationError, source: str) -> str:
     err = exc.errors()[0]
-    loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+    loc = _loc(err) or "(top level)"
     msg = err["msg"]
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
@@ -326,16 +432,23 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        field = ".".join(str(p) for p in err["loc"]) or None
+        field = _loc(exc.errors()[0]) or None
         raise _err(_format_validation_error(exc, source), field) from None
 
 
 def _merge(base: dict, over: dict) -> dict:
-    """Recursive merge: tables merge key by key, every other value replaces."""
+    """Recursive merge: tables merge key by key, every other value replaces.
+
+    A table whose ``kind`` differs from the base's (a seam replacing the
+    paper path, say) replaces it whole.
+    """
     out = dict(base)
     for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        b = out.get(k)
+        if isinstance(v, dict) and isinstance(b, dict) and not ("kind" in v and v.get("kind") != b.get("kind")):
+            out[k] = _merge(b, v)
+        else:
+            out[k] = v
     return out
 
 
@@ -370,6 +483,11 @@ def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> t
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise _err(f"{source}: not valid TOML: {exc}", "scenario") from None
+    pth = data.get("path")
+    if looks_like_path and isinstance(pth, dict) and isinstance(pth.get("file"), str):
+        f = Path(pth["file"])
+        if not f.is_absolute():
+            pth["file"] = str((Path(s).parent / f).resolve())
     parent = data.pop("extends", None)
     if parent is not None:
         if not isinstance(parent, str):

@@ -190,7 +190,7 @@ def _print_report(result, source: Path, out: Path | None) -> None:
     for w in result.warnings:
         con.print(f"[yellow]warning:[/] {escape(w)}")
     if out is not None:
-        con.print(escape(f"TOML fragment written to {out}"))
+        con.print(escape(f"TOML fragment written to {out}"), soft_wrap=True)
 
 
 # ------------------------------------------------------------------ modes

@@ -27,7 +27,7 @@ def test_qdmc_keeps_the_limits_dmc_breaks_them(limited):
     assert qdmc["speed_violations"] == 0
     assert qdmc["joint_speed_violations"] == 0
     assert qdmc["workspace_violations"] == 0
-    assert qdmc["qp_solves"] == limited.scenario.timing.samples and qdmc["qp_fallbacks"] == 0
+    assert qdmc["qp_solves"] == limited.scenario.samples and qdmc["qp_fallbacks"] == 0
     # per-axis speed never above the limit, checked on the raw commands too
     cmd = limited["qdmc"].command[:-1]
     assert np.abs(np.diff(cmd, axis=0)).max() <= 0.5 * limited.period_s * (1 + 1e-6) + 1e-9

@@ -39,6 +39,7 @@ FIGURE_FILES = {
     "fig6_dmc_vs_pid": "fig6_dmc_vs_pid.png",
     "fig7_error": "fig7_error.png",
     "fig8_limits": "fig8_limits.png",
+    "fig9_seam_error": "fig9_seam_error.png",
 }
 
 
@@ -73,6 +74,11 @@ def _main_run(result):
 def _unit(result) -> float:
     u = float(getattr(result, "unit_m", 1.0) or 1.0)
     return u if u > 0 else 1.0
+
+
+def _unit_name(result) -> str:
+    """How lengths are labelled: paper units, or mm on a seam (unit 1 mm)."""
+    return "mm" if abs(_unit(result) - 1e-3) < 1e-15 else "paper units"
 
 
 def _label(name: str) -> str:
@@ -193,9 +199,10 @@ def fig4_arms(result, path, instants_s=None) -> Path:
     ax2.set_ylim(ctr[1] - half, ctr[1] + half)
     ax2.set_zlim(ctr[2] - half, ctr[2] + half)
     ax2.set_box_aspect((1, 1, 1))
-    ax2.set_xlabel("x (paper units)")
-    ax2.set_ylabel("y (paper units)")
-    ax2.set_zlabel("z (paper units)")
+    un = _unit_name(result)
+    ax2.set_xlabel(f"x ({un})")
+    ax2.set_ylabel(f"y ({un})")
+    ax2.set_zlabel(f"z ({un})")
     ax2.legend(loc="upper left", fontsize=8)
     ax2.set_title(f"end paths (task frame, 1 unit = {unit * 1e3:g} mm)", fontsize=10)
     ax2.view_init(elev=22, azim=-60)
@@ -248,7 +255,7 @@ def fig5_prediction(result, path, max_fans: int = 8) -> Path:
             ts = t[0] + (k + 1 + np.arange(len(fan))) * float(result.period_s)
             ax.plot(ts, fan[:, i] / unit, color="tab:purple", lw=0.9, alpha=0.55,
                     label=f"horizon y(k+1..k+{len(fan)}|k)" if n == 0 else None)
-        ax.set_ylabel(f"{AXES[i]} (paper units)")
+        ax.set_ylabel(f"{AXES[i]} ({_unit_name(result)})")
         ax.grid(True, alpha=0.3)
         _mm_axis(ax, unit)
     axs[-1].set_xlabel("time (s)")
@@ -285,7 +292,7 @@ def fig6_dmc_vs_pid(result, path, window_s: float = FIG6_WINDOW_S) -> Path:
         if pid is not None:
             m = min(n, len(pid.t_s))
             ax.plot(pid.t_s[:m], pid.actual[:m, i] / unit, color=C_PID, lw=1.4, ls="--", label="PID")
-        ax.set_ylabel(f"{AXES[i]} (paper units)")
+        ax.set_ylabel(f"{AXES[i]} ({_unit_name(result)})")
         ax.grid(True, alpha=0.3)
         _mm_axis(ax, unit)
     axs[-1].set_xlabel("time (s)")
@@ -343,7 +350,7 @@ def fig7_error(result, path) -> Path:
             if tr is not None:
                 ax.axvline(tr, color="tab:gray", ls="-.", lw=1.0, label=f"transient end {tr:g} s")
             ax.grid(True, alpha=0.3)
-        ax_full.set_ylabel(f"e_{AXES[i]} (paper units)")
+        ax_full.set_ylabel(f"e_{AXES[i]} ({_unit_name(result)})")
         tmax = max(float(r.t_s[-1]) for r in runs)
         t0 = tr if tr is not None else float(main.t_s[0])
         ax_zoom.set_xlim(t0 - 0.02 * (tmax - t0), tmax)
@@ -409,11 +416,49 @@ def fig8_limits(result, path) -> Path:
     return _save(fig, path)
 
 
+# --------------------------------------------------------------------------- fig. 9
+
+
+def fig9_seam_error(result, path) -> Path:
+    """Torch-to-seam errors along the seam: relative position (mm) and orientation (deg) against the distance welded (mm).
+
+    Only for a seam (``result.cell.seam_s_m``); the start ramp is shaded.
+    """
+    cell = getattr(result, "cell", None)
+    s_m = getattr(cell, "seam_s_m", None)
+    if s_m is None:
+        raise ValueError("not a seam scenario: no arc length to plot against")
+    tr = _transient_s(result)
+    fig = _new_figure(10.0, 6.5, left=0.1, right=0.96, bottom=0.09, top=0.92, hspace=0.12)
+    ax_p, ax_o = fig.subplots(2, 1, sharex=True)
+    colors = [C_DMC, "tab:green", C_PID, "tab:purple", "tab:brown"]
+    s_mm = np.asarray(s_m) * 1e3
+    for j, (name, r) in enumerate(result.runs.items()):
+        col = colors[j % len(colors)]
+        e = np.linalg.norm(np.asarray(r.reference) - np.asarray(r.actual), axis=1) * 1e3
+        ax_p.plot(s_mm, e, color=col, lw=1.0, label=_label(name))
+        if getattr(r, "orientation_error_rad", None) is not None:
+            ax_o.plot(s_mm, np.degrees(r.orientation_error_rad), color=col, lw=1.0, label=_label(name))
+    if tr is not None:
+        k = min(int(round(tr / float(result.period_s))), len(s_mm) - 1)
+        for ax in (ax_p, ax_o):
+            ax.axvspan(s_mm[0], s_mm[k], color="0.85", label="start ramp")
+    ax_p.set_ylabel("|torch - desired| (mm)")
+    ax_o.set_ylabel("orientation error (deg)")
+    ax_o.set_xlabel("distance along the seam (mm)")
+    for ax in (ax_p, ax_o):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    name = getattr(getattr(result, "scenario", None), "name", "")
+    fig.suptitle(f"Torch error along the seam {name}".rstrip())
+    return _save(fig, path)
+
+
 # --------------------------------------------------------------------------- all
 
 
 def write_figures(result, out_dir) -> dict[str, Path]:
-    """Write figures 4-8 into ``out_dir`` (created if needed); returns name -> path."""
+    """Write figures 4-8 (and 9 for a seam) into ``out_dir`` (created if needed); returns name -> path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     funcs = {
@@ -423,7 +468,9 @@ def write_figures(result, out_dir) -> dict[str, Path]:
         "fig7_error": fig7_error,
         "fig8_limits": fig8_limits,
     }
+    if getattr(getattr(result, "cell", None), "seam_s_m", None) is not None:
+        funcs["fig9_seam_error"] = fig9_seam_error
     return {name: f(result, out / FIGURE_FILES[name]) for name, f in funcs.items()}
 
 
-__all__ = ["fig4_arms", "fig5_prediction", "fig6_dmc_vs_pid", "fig7_error", "fig8_limits", "write_figures", "FIGURE_FILES"]
+__all__ = ["fig4_arms", "fig5_prediction", "fig6_dmc_vs_pid", "fig7_error", "fig8_limits", "fig9_seam_error", "write_figures", "FIGURE_FILES"]

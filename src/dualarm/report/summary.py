@@ -13,7 +13,8 @@ def summary_table(metrics: dict) -> Table:
     """One row per controller and axis, and one for the relative-position error and the step time."""
     units = metrics["units"]
     tr = metrics["transient_s"]
-    t = Table(title=f"{metrics['scenario']}: slave tracking (1 paper unit = {units['paper_unit_m'] * 1e3:g} mm, after t >= {tr:g} s)")
+    scale = "lengths in mm" if units.get("length") == "mm" else f"1 paper unit = {units['paper_unit_m'] * 1e3:g} mm"
+    t = Table(title=f"{metrics['scenario']}: slave tracking ({scale}; max after t >= {tr:.3g} s)")
     for col in ("ctrl", "axis", "RMS [u]", "max [u]", "max [mm]", "overshoot", "settle [s]"):
         t.add_column(col, justify="left" if col in ("ctrl", "axis") else "right")
     for name, m in metrics["controllers"].items():

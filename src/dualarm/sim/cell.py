@@ -59,6 +59,7 @@ class Cell:
     T_me_st_path: np.ndarray      # (samples + P + 1, 4, 4) master end <- torch, per sample (seams vary it)
     transient_s: float            # metrics "after the transient" start here (s)
     disturbance_w: np.ndarray     # (samples + 1, 3) unplanned master-end displacement (world, m)
+    seam_s_m: np.ndarray | None = None  # (samples + 1,) arc length along the seam at each sample (m); None on the paper path
 
     def servo(self) -> JointServo:
         s = self.scenario.servo
@@ -179,9 +180,12 @@ def _seam_geometry(sc: Scenario):
         msg = str(exc)
         if pth.kind == "csv":
             raise ConfigError(msg) from None
-        field = exc.field or ""
-        field = {"start_m": "start_mm", "end_m": "end_mm", "radius_m": "radius_mm", "sweep_rad": "sweep_deg", "points_m": "points_mm"}.get(field, field)
-        e = ConfigError(f"path.{field}: {msg.split(': ', 1)[-1]}" if field else msg)
+        names = {"start_m": "start_mm", "end_m": "end_mm", "radius_m": "radius_mm", "sweep_rad": "sweep_deg", "points_m": "points_mm"}
+        field = names.get(exc.field or "", exc.field or "")
+        text = msg.split(": ", 1)[-1]
+        for a, b in names.items():
+            text = text.replace(a, b)
+        e = ConfigError(f"path.{field}: {text}" if field else msg)
         e.field = f"path.{field}"
         raise e from None
 
@@ -337,4 +341,5 @@ def build_cell(sc: Scenario) -> Cell:
         T_me_st_path=T_me_st_path,
         transient_s=float(transient),
         disturbance_w=_disturbance(sc, K + 1, T, R_w_wp),
+        seam_s_m=None if pth.kind == "paper" else s_all[: K + 1].copy(),
     )

@@ -118,8 +118,8 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     q_ff = cell.master_feedforward()
     sensor = LaserSensor(cell.sensor, T, seed=seed)
     sn = cell.scenario.sensor
-    estimator = MasterEndEstimator(sn.compensate_latency, sn.deviation_rate_filter_hz or None, T)
-    horizon_s = np.arange(1, P + 1)[:, None] * T
+    estimator = MasterEndEstimator(sn.compensate_latency, sn.deviation_filter_hz or None, T, sn.deviation_filter_order)
+    horizon_s = np.arange(1, P + 1) * T
     mount = np.asarray(cell.sensor.mount)
     T_me_st_path = cell.T_me_st_path
     dist = cell.disturbance_w
@@ -184,7 +184,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
             break
         sl = slice(k + 1, k + 1 + P)
         # desired torch over the horizon: (deviation applied to the master plan) @ T_me_st
-        p_ref_w = p_me_plan[sl] + dev_w + off_plan[sl] @ dev_R.T + horizon_s * estimator.rate_m_s
+        p_ref_w = p_me_plan[sl] + estimator.deviation_at(horizon_s) + off_plan[sl] @ dev_R.T
         ref = (p_ref_w - o_task) @ R_task
         R_next = dev_R @ R_st_plan[k + 1]
         if pose:

@@ -227,9 +227,11 @@ class SensorSpec(_Model):
     mount: Pose = Pose()
     orientation_noise_std_deg: Annotated[float, Field(ge=0)] = 0.0
     compensate_latency: bool = True
-    #: estimate the master's deviation rate too (bandwidth, Hz) and carry the
-    #: deviation forward linearly over latency and horizon; 0 = hold it
-    deviation_rate_filter_hz: Annotated[float, Field(ge=0)] = 0.0
+    #: track the master's deviation with a polynomial filter of this bandwidth
+    #: (Hz) and carry it forward over latency and horizon; 0 = hold the last value
+    deviation_filter_hz: Annotated[float, Field(ge=0)] = 0.0
+    #: 1: deviation and rate; 2: deviation, rate and acceleration
+    deviation_filter_order: Annotated[int, Field(ge=1, le=2)] = 1
 
 
 class DMCSpec(_Model):

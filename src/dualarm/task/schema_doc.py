@@ -1,0 +1,235 @@
+"""The scenario schema as Markdown (docs/scenario.md), generated from the pydantic models.
+
+Regenerate with ``python -m dualarm.task.schema_doc > docs/scenario.md``; a
+test fails when the file and the schema disagree, or when a key has no
+description here.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from pydantic import BaseModel
+
+from dualarm.task import scenario as S
+
+#: what every key means, with its unit
+DESCRIPTIONS: dict[str, str] = {
+    "name": "scenario name, used in reports",
+    "description": "one line shown by `dualarm presets`",
+    "seed": "seed of every random generator (sensor noise and dropouts, drift)",
+    "extends": "start from this preset (or file, relative to this one); own keys override",
+    "timing.period_s": "control period (s)",
+    "timing.samples": "paper path: number of samples (default 2000); seam: total samples, at least the seam's motion",
+    "timing.dwell_s": "seam: time at rest after the motion (s)",
+    # paper path
+    "path(paper).kind": '`"paper"`: the paper\'s reference X = A sin(2 pi k / period), Y, Z constant',
+    "path(paper).unit_m": "one paper unit (m); the paper gives none",
+    "path(paper).x_amplitude": "amplitude of X (paper units)",
+    "path(paper).x_period_samples": "period of X (samples)",
+    "path(paper).y": "Y (paper units)",
+    "path(paper).z": "Z (paper units)",
+    "path(paper).start": "slave start in the task frame (paper units)",
+    "path(paper).torch_rpy_amplitude_deg": "torch roll, pitch, yaw swing along the path (deg, torch frame)",
+    "path(paper).torch_period_samples": "period of that swing (samples)",
+    # seams
+    "path(seam).kind": '`"line"`, `"arc"`, `"circle"`, `"spline"` or `"csv"`; geometry in the workpiece frame (master end at home, z = surface normal)',
+    "path(seam).start_mm": "line: start point (mm)",
+    "path(seam).end_mm": "line: end point (mm)",
+    "path(seam).center_mm": "arc, circle: centre (mm)",
+    "path(seam).radius_mm": "arc, circle: radius (mm)",
+    "path(seam).start_angle_deg": "arc, circle: start angle about the normal (deg)",
+    "path(seam).sweep_deg": "arc: swept angle (deg; negative = clockwise)",
+    "path(seam).points_mm": "spline: points the smooth seam passes through (mm)",
+    "path(seam).file": "csv: file with columns x, y, z (m) and optional roll, pitch, yaw (deg); relative to the scenario file",
+    "path(seam).frame": "csv: pose of the file's frame in the workpiece frame",
+    "path(seam).smooth": "csv: a spline through the points instead of straight segments",
+    "path(seam).normal": "surface normal (unit vector, workpiece frame)",
+    "path(seam).speed_mm_s": "weld travel speed (mm/s)",
+    "path(seam).accel_mm_s2": "acceleration of the smooth start and stop ramps (mm/s^2)",
+    "path(seam).stand_off_mm": "torch distance from the seam point (mm)",
+    "path(seam).work_angle_deg": "torch tilt about the seam tangent (deg)",
+    "path(seam).travel_angle_deg": "torch tilt along the seam (deg; positive = drag)",
+    # arms
+    "ARM.model": "toolbox DH model: Puma560, UR3, UR5, UR10, IRB140, KR5, Stanford; or `custom` with `dh`",
+    "ARM.dh": "custom DH table: 6 rows of `{d_m, a_m, alpha_deg, offset_deg, qlim_deg}`",
+    "ARM.tool": "tool frame in the flange frame `{xyz_m, rpy_deg}`",
+    "ARM.home_q_deg": "home posture (deg); IK seed and start; default the model's nominal posture",
+    "servo.natural_frequency_hz": "joint position loops: natural frequency (Hz)",
+    "servo.damping": "joint position loops: damping ratio",
+    "servo.max_velocity_rad_s": "joint speed limit (rad/s)",
+    "servo.max_acceleration_rad_s2": "joint acceleration limit (rad/s^2)",
+    "frames.world_to_master_base": "world <- master base (eq. 1) `{xyz_m, rpy_deg}`",
+    "frames.master_base_to_slave_base": "master base <- slave base (eq. 2; `dualarm calibrate` writes it)",
+    "frames.master_end_to_slave_tool": "paper path: the held relative pose master end <- torch",
+    "sensor.rate_hz": "laser update rate (Hz), at most the control rate",
+    "sensor.latency_ms": "laser latency (ms)",
+    "sensor.noise_std_mm": "position noise, standard deviation per axis (mm)",
+    "sensor.dropout_probability": "chance that a measurement is lost",
+    "sensor.max_range_mm": "targets farther away are not seen (mm)",
+    "sensor.mount": "sensor frame in the torch frame `{xyz_m, rpy_deg}`",
+    "sensor.orientation_noise_std_deg": "relative orientation noise per axis (deg)",
+    "sensor.compensate_latency": "combine a late measurement with the slave's joints of its instant (else: of now)",
+    "sensor.deviation_filter_hz": "track the master's deviation with a polynomial filter of this bandwidth (Hz); 0 = hold it",
+    "sensor.deviation_filter_order": "1: deviation and rate; 2: and acceleration",
+    "dmc.P": "prediction horizon (samples)",
+    "dmc.M": "control horizon (samples), <= P",
+    "dmc.Q": "error weight: one number, 3 (x, y, z) or 6 (with rx, ry, rz) values",
+    "dmc.R": "move weight: the same forms as Q, > 0",
+    "dmc.h": "feedback correction h (eq. 10), h_1 = 1",
+    "dmc.alpha": "reference softening in [0, 1): a large error closes with time constant -period / ln(alpha)",
+    "dmc.model_length": "step-response length N (samples), >= P",
+    "dmc.identification_step_mm": "step size of the identification (mm)",
+    "dmc.identification_step_deg": "rotation step of the identification, pose outputs (deg)",
+    "dmc.outputs": '`"position"` (3) or `"pose"` (6: with orientation)',
+    "pid.tune": "tune the gains (IAE on a step-plus-ramp against the identified model) or use kp, ki, kd",
+    "pid.max_speed_m_s": "command rate limit (m/s per axis), with anti-windup",
+    "pid.kp": "proportional gain (with tune = false)",
+    "pid.ki": "integral gain (1/s)",
+    "pid.kd": "derivative gain (s)",
+    "limits.slave_speed_m_s": "torch speed limit per axis (m/s); QDMC enforces it",
+    "limits.slave_angular_speed_deg_s": "torch angular speed limit per axis (deg/s), pose outputs",
+    "limits.workspace_min_mm": "command box, lower corner in the task frame (mm)",
+    "limits.workspace_max_mm": "command box, upper corner (mm)",
+    "limits.output_min_mm": "soft lower limit on the torch position (mm)",
+    "limits.output_max_mm": "soft upper limit (mm)",
+    "limits.slack_weight": "cost of violating the soft limits (per m^2)",
+    "limits.joint_velocity": "enforce the joint speed limit through the Jacobian (QDMC)",
+    "limits.joint_velocity_margin": "fraction of the joint speed limit to allow",
+    "disturbance.vibration_amplitude_mm": "master-end vibration amplitude (mm)",
+    "disturbance.vibration_frequency_hz": "its frequency (Hz)",
+    "disturbance.vibration_direction": "its direction (workpiece frame)",
+    "disturbance.drift_std_mm": "slow random drift of the master end: standard deviation (mm)",
+    "disturbance.drift_time_constant_s": "its time constant (s)",
+    "run.controllers": "controllers to run: dmc, qdmc, pid, each optionally `:position` or `:pose`",
+    "run.transient_s": "metrics after the transient start here (s); default 0.3 s (paper), the start ramp (seam)",
+}
+
+_SECTIONS = [
+    ("(top level)", None),
+    ("timing", S.TimingSpec),
+    ("path (paper)", S.PaperPath),
+    ("path (seam)", S.SeamPath),
+    ("master / slave", S.ArmSpec),
+    ("servo", S.ServoSpec),
+    ("frames", S.FramesSpec),
+    ("sensor", S.SensorSpec),
+    ("dmc", S.DMCSpec),
+    ("pid", S.PIDSpec),
+    ("limits", S.LimitsSpec),
+    ("disturbance", S.DisturbanceSpec),
+    ("run", S.RunSpec),
+]
+
+
+def _type(f) -> str:
+    t = str(f.annotation).replace("typing.", "").replace("Annotated[", "").replace("NoneType", "None")
+    for a, b in (("<class '", ""), ("'>", ""), ("dualarm.task.scenario.", "")):
+        t = t.replace(a, b)
+    if "list[str]" in t:
+        return "list of strings"
+    if "Literal" in t:
+        return "string"
+    if "Pose" in t:
+        return "{xyz_m, rpy_deg}"
+    if "DHRow" in t:
+        return "list of tables"
+    if "list[list[float]" in t:
+        return "list of [x, y, z]"
+    if "list[float]" in t:
+        return "list of numbers" if "float | list" not in t else "number or list"
+    if "float | list" in t:
+        return "number or list"
+    for k, v in (("bool", "bool"), ("int", "integer"), ("float", "number"), ("str", "string")):
+        if t.startswith(k) or f"[{k}" in t or t.startswith(f"{k} |"):
+            return v
+    return t
+
+
+def _default(f) -> str:
+    d = f.default
+    if isinstance(d, BaseModel):
+        d = d.model_dump()
+    if d is None:
+        return "none"
+    if f.is_required():
+        return "required"
+    return "`" + json.dumps(d).replace("|", "\\|") + "`"
+
+
+def _key(section: str, name: str) -> str:
+    if section == "(top level)":
+        return name
+    if section.startswith("path ("):
+        return f"path({section[6:-1]}).{name}"
+    if section == "master / slave":
+        return f"ARM.{name}"
+    return f"{section}.{name}"
+
+
+def rows() -> list[tuple[str, str, str, str, str]]:
+    """(section, key, type, default, description) for every key of the schema."""
+    out = []
+    top = S.Scenario.model_fields
+    for name in ("name", "description", "seed"):
+        out.append(("(top level)", name, _type(top[name]), _default(top[name]), DESCRIPTIONS[name]))
+    out.append(("(top level)", "extends", "string", "none", DESCRIPTIONS["extends"]))
+    for section, model in _SECTIONS[1:]:
+        for name, f in model.model_fields.items():
+            key = _key(section, name)
+            if key not in DESCRIPTIONS:
+                raise KeyError(f"no description for scenario key {key}")
+            out.append((section, name, _type(f), _default(f), DESCRIPTIONS[key]))
+    return out
+
+
+def markdown() -> str:
+    lines = [
+        "# Scenario files",
+        "",
+        "A scenario is a TOML file (or a preset: `dualarm presets`). Every key is optional and has",
+        "the default below; an unknown key, a non-finite number or a value of the wrong type is an",
+        "error that names the key. Units are in the key names (`_mm`, `_deg`, `_ms`, `_hz`, `_s`, `_m`).",
+        "`dualarm validate FILE` checks a file, including that both arms can reach the whole path.",
+        "",
+        "This page is generated from the schema (`python -m dualarm.task.schema_doc > docs/scenario.md`).",
+        "",
+    ]
+    current = None
+    for section, name, typ, default, desc in rows():
+        if section != current:
+            current = section
+            title = {
+                "(top level)": "Top level",
+                "path (paper)": "`[path]` on the paper path",
+                "path (seam)": "`[path]` on a seam",
+                "master / slave": "`[master]` and `[slave]`",
+            }.get(section, f"`[{section}]`")
+            lines += ["", f"## {title}", "", "| key | type | default | meaning |", "| --- | --- | --- | --- |"]
+        lines.append(f"| `{name}` | {typ} | {default} | {desc} |")
+    lines += [
+        "",
+        "## Example",
+        "",
+        "```toml",
+        'extends = "seam-line"',
+        'name = "my-seam"',
+        "",
+        "[path]",
+        'kind = "arc"',
+        "center_mm = [0.0, 0.0, 0.0]",
+        "radius_mm = 40.0",
+        "sweep_deg = 120.0",
+        "speed_mm_s = 15.0",
+        "",
+        "[sensor]",
+        "latency_ms = 8.0",
+        "```",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.stdout.write(markdown())

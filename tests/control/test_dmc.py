@@ -212,3 +212,27 @@ def test_bad_step_shapes():
     c = DMC(first_order(30, 3.0), 5, 2)
     with pytest.raises(ConfigError, match="reference"):
         c.step(0.0, np.ones(7))
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.9])
+def test_compiled_kernel_equals_numpy_reference(alpha):
+    """The numba kernel and the NumPy path give the same moves and predictions."""
+    from dualarm.control._kernels import HAVE_NUMBA
+
+    rng = np.random.default_rng(8)
+    a = random_mimo(rng, N=60, ny=3, nu=3)
+    h = np.linspace(1.0, 0.5, 60)
+    ref = DMC(a, 20, 8, Q=[1, 2, 3], R=0.3, h=h, alpha=alpha, backend="numpy")
+    fast = DMC(a, 20, 8, Q=[1, 2, 3], R=0.3, h=h, alpha=alpha)
+    assert fast.backend == ("numba" if HAVE_NUMBA else "numpy")
+    for c in (ref, fast):
+        c.reset(np.zeros(3), np.zeros(3))
+    y = np.zeros(3)
+    for k in range(120):
+        w = np.tile([np.sin(k / 9), -0.3, 0.2], (20, 1)) + rng.normal(0, 0.01, (20, 3))
+        u1 = ref.step(y, w)
+        u2 = fast.step(y, w)
+        np.testing.assert_allclose(u2, u1, atol=1e-12)
+        np.testing.assert_allclose(fast.prediction, ref.prediction, atol=1e-12)
+        np.testing.assert_allclose(fast.last_correction, ref.last_correction, atol=1e-12)
+        y = 0.8 * y + 0.2 * u1 + rng.normal(0, 1e-3, 3)

@@ -90,7 +90,7 @@ def test_move_limit_settles_where_clipping_oscillates():
         def _apply(self, free, du):
             super()._apply(free, np.clip(du, -0.01, 0.01))
 
-    uc, yc = run(Clipped(a, P, M, R=0.01), a, ref, 1500)
+    uc, yc = run(Clipped(a, P, M, R=0.01, backend="numpy"), a, ref, 1500)
     uq, yq = run(QDMC(a, P, M, R=0.01, du_max=0.01), a, ref, 1500)
     err_q = np.abs(yq[-300:] - target).max()
     err_c = np.abs(yc[-300:] - target).max()

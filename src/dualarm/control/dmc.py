@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dualarm.control._kernels import HAVE_NUMBA, dmc_step_kernel
 from dualarm.errors import ConfigError
 
 
@@ -142,12 +143,17 @@ class DMC:
         ramp), so a moving reference tracked with zero error is not
         mistaken for an error.
 
+    backend:
+        ``"auto"`` (default): the compiled kernel when numba is available,
+        else NumPy; ``"numpy"``: always the NumPy reference code.  Both give
+        the same moves (tested to 1e-12).
+
     Contract: :meth:`reset` clears every piece of state; :meth:`step` takes
     the measured output y(k) and the reference y_r(k+1..k+P) and returns the
     absolute command u(k).  ``reset(); run`` twice gives identical outputs.
     """
 
-    def __init__(self, step_response, P: int, M: int, Q=1.0, R=1.0, h=None, alpha=0.0):
+    def __init__(self, step_response, P: int, M: int, Q=1.0, R=1.0, h=None, alpha=0.0, backend: str = "auto"):
         a, siso = as_step_model(step_response)
         N, ny, nu = a.shape
         _check_horizons(N, P, M)
@@ -188,7 +194,26 @@ class DMC:
         self._alpha_pow = (al[None, :] ** np.arange(1, P + 1)[:, None]).reshape(P * ny) if np.any(al > 0) else None
         # response of the N-sample prediction to the first move: (N*ny, nu)
         self._a_flat = a.reshape(N * ny, nu).copy()
-        self._h_flat = hv.reshape(N * ny)
+        self._h_flat = np.ascontiguousarray(hv.reshape(N * ny))
+        if backend not in ("auto", "numpy"):
+            raise ConfigError(f"must be 'auto' or 'numpy', got {backend!r}", "backend")
+        self.backend = "numba" if (backend == "auto" and HAVE_NUMBA) else "numpy"
+        PN = P * ny
+        self._PN = PN
+        self._ref_shape = (P, ny)
+        self._buf = np.zeros(ny + 2 * nu + 2 * PN)
+        b = self._buf
+        o_f = ny + 2 * nu
+        # views into the kernel's buffer
+        self._v_e, self._v_u, self._v_du = b[:ny], b[ny : ny + nu], b[ny + nu : o_f]
+        self._v_free, self._v_err = b[o_f : o_f + PN], b[o_f + PN :]
+        self._alpha_vec = self._alpha_pow if self._alpha_pow is not None else np.zeros(0)
+        if self.backend == "numba":
+            # load (or compile) the kernel now, not in the first control sample
+            dmc_step_kernel(
+                self._pred.copy() if hasattr(self, "_pred") else np.zeros(N * ny), self._a_flat, self._K1, self._h_flat,
+                self._alpha_vec, self._buf.copy(), np.zeros(PN), np.zeros(ny),
+            )
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -204,10 +229,12 @@ class DMC:
         # predictions y(k+1|k) .. y(k+N|k) after the applied move, (N*ny,)
         self._pred = np.tile(y0v, self.N)
         self._u = u0v.copy()
+        if hasattr(self, "_buf"):
+            self._buf[:] = 0.0
         self._free = self._pred[: self.P * self.ny].copy()
         self._err = np.zeros(self.P * self.ny)
         self._du = np.zeros(self.nu)
-        self.last_correction = np.zeros(self.ny)
+        self._last_corr = np.zeros(self.ny)
         self.k = 0
 
     @property
@@ -218,7 +245,21 @@ class DMC:
     @property
     def last_move(self):
         """The last applied move du(k)."""
+        self._sync()
         return self._out(self._du.copy(), self.nu)
+
+    def _sync(self) -> None:
+        """After compiled steps, expose the kernel's buffer as the NumPy path's state."""
+        if self.backend == "numba" and self.k:
+            self._free, self._err = self._v_free, self._v_err
+            self._du = self._v_du.copy()
+            self._last_corr = self._v_e.copy()
+
+    @property
+    def last_correction(self) -> np.ndarray:
+        """The last feedback correction e(k) = y(k) - y(k|k-1), (ny,)."""
+        self._sync()
+        return self._last_corr.copy()
 
     @property
     def prediction(self) -> np.ndarray:
@@ -228,6 +269,7 @@ class DMC:
         response plus the effect of the whole optimal move sequence.  Before
         the first step it is the rest prediction.
         """
+        self._sync()
         dU = self.K @ self._err
         y = self._free + self.A @ dU
         return y.reshape(self.P, self.ny)
@@ -235,6 +277,7 @@ class DMC:
     @property
     def free_response(self) -> np.ndarray:
         """Corrected free response y_P0(k+1..k+P) used at the last step, (P, ny)."""
+        self._sync()
         return self._free.reshape(self.P, self.ny).copy()
 
     # ------------------------------------------------------------------- step
@@ -250,7 +293,7 @@ class DMC:
         pred = self._pred
         # e(k) = y(k) - y(k|k-1): the first block is the prediction for now
         e = y - pred[:ny]
-        self.last_correction = e
+        self._last_corr = e
         cor = pred + self._h_flat * np.tile(e, self.N)
         # shift one sample: y(k+1..k+N | k), last value held
         free = np.empty_like(cor)
@@ -273,12 +316,31 @@ class DMC:
         ``y_measured`` is y(k), shape (ny,) or scalar; ``reference`` is
         y_r(k+1..k+P), shape (P, ny) or (P,) (a (ny,) set point is repeated).
         """
+        if self.backend == "numba":
+            return self._step_compiled(y_measured, reference)
         free = self._free_response(y_measured)
         self._free = free[: self.P * self.ny]
         self._err = self._soften(self._reference(reference), y_measured) - self._free
         du = self._K1 @ self._err
         self._apply(free, du)
         return self._out(self._u.copy(), self.nu)
+
+    def _step_compiled(self, y_measured, reference):
+        """The same sample as the NumPy path, in one compiled kernel (see :mod:`dualarm.control._kernels`)."""
+        r = reference
+        if not (type(r) is np.ndarray and r.shape == self._ref_shape and r.dtype == np.float64 and r.flags.c_contiguous):
+            r = np.ascontiguousarray(self._reference(reference))
+        y = y_measured
+        if not (type(y) is np.ndarray and y.shape == (self.ny,) and y.dtype == np.float64):
+            y = np.asarray(y_measured, dtype=float).reshape(-1)
+            if y.shape != (self.ny,):
+                raise ConfigError(f"must have {self.ny} elements, got {y.size}", "y_measured")
+        self._v_u[:] = self._u
+        dmc_step_kernel(self._pred, self._a_flat, self._K1, self._h_flat, self._alpha_vec, self._buf, r.reshape(-1), y)
+        self.k += 1
+        u = self._v_u.copy()
+        self._u = u
+        return float(u[0]) if self._siso and self.nu == 1 else u.copy()
 
     def _soften(self, w: np.ndarray, y_measured) -> np.ndarray:
         """Reference softening (see ``alpha``): ``w(k+i) - alpha**i * (w(k) - y(k))``."""

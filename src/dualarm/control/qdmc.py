@@ -91,7 +91,7 @@ class QDMC(DMC):
         move_matrix=None,
         move_matrix_limit=None,
     ):
-        super().__init__(step_response, P, M, Q=Q, R=R, h=h, alpha=alpha)
+        super().__init__(step_response, P, M, Q=Q, R=R, h=h, alpha=alpha, backend="numpy")
         nu, ny = self.nu, self.ny
         self.du_max = _limit(du_max, nu, "du_max", positive=True)
         self.u_min = _limit(u_min, nu, "u_min")

@@ -79,8 +79,9 @@ def _write_outputs(result, out: Path, figures: bool) -> None:
     try:
         (tmp / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n", encoding="utf-8")
         (tmp / "scenario.json").write_text(result.scenario.model_dump_json(indent=2) + "\n", encoding="utf-8")
-        write_timeseries(result, tmp / "timeseries.csv")
-        if figures:
+        if result.scenario.outputs.timeseries:
+            write_timeseries(result, tmp / "timeseries.csv")
+        if figures and result.scenario.outputs.figures:
             from dualarm.report.figures import write_figures
 
             write_figures(result, tmp)

@@ -362,6 +362,13 @@ class RunSpec(_Model):
         return v
 
 
+class OutputsSpec(_Model):
+    """What ``dualarm run`` writes besides metrics.json and scenario.json."""
+
+    figures: bool = True
+    timeseries: bool = True
+
+
 class Scenario(_Model):
     """A whole experiment, validated and frozen."""
 
@@ -380,6 +387,7 @@ class Scenario(_Model):
     limits: LimitsSpec = LimitsSpec()
     disturbance: DisturbanceSpec = DisturbanceSpec()
     run: RunSpec = RunSpec()
+    outputs: OutputsSpec = OutputsSpec()
 
     @model_validator(mode="after")
     def _sensor_rate(self):
@@ -459,6 +467,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
     A file may start from another scenario with ``extends = "NAME"`` (a
     preset name, or a path relative to the file); its own keys override.
+    ``include = ["cal.toml", ...]`` merges TOML fragments (such as the one
+    ``dualarm calibrate --out`` writes) over that base, under the file's own keys.
     """
     data, source = _load_dict(name_or_path, chain=())
     return scenario_from_dict(data, source)
@@ -490,6 +500,27 @@ def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> t
         f = Path(pth["file"])
         if not f.is_absolute():
             pth["file"] = str((Path(s).parent / f).resolve())
+    includes = data.pop("include", [])
+    if isinstance(includes, str):
+        includes = [includes]
+    if not isinstance(includes, list) or not all(isinstance(i, str) for i in includes):
+        raise _err(f"{source}: include: must be a file path or a list of them", "include")
+    if includes and not looks_like_path:
+        raise _err(f"{source}: include: only scenario files may include fragments", "include")
+    for inc in reversed(includes):
+        # fragments (e.g. the TOML `dualarm calibrate --out` writes) sit between the base and the file's own keys
+        f = Path(inc) if Path(inc).is_absolute() else Path(s).parent / inc
+        try:
+            frag = tomllib.loads(f.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise _err(f"{source}: include: {f}: no such file", "include") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise _err(f"{source}: include: {f}: cannot read ({exc.__class__.__name__})", "include") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise _err(f"{source}: include: {f}: not valid TOML: {exc}", "include") from None
+        if "extends" in frag or "include" in frag:
+            raise _err(f"{source}: include: {f}: a fragment may not extend or include", "include")
+        data = _merge(frag, data)
     parent = data.pop("extends", None)
     if parent is not None:
         if not isinstance(parent, str):

@@ -20,6 +20,7 @@ DESCRIPTIONS: dict[str, str] = {
     "description": "one line shown by `dualarm presets`",
     "seed": "seed of every random generator (sensor noise and dropouts, drift)",
     "extends": "start from this preset (or file, relative to this one); own keys override",
+    "include": "TOML fragments merged over the base, under this file's keys (e.g. `dualarm calibrate --out cal.toml`)",
     "timing.period_s": "control period (s)",
     "timing.samples": "paper path: number of samples (default 2000); seam: total samples, at least the seam's motion",
     "timing.dwell_s": "seam: time at rest after the motion (s)",
@@ -103,6 +104,8 @@ DESCRIPTIONS: dict[str, str] = {
     "disturbance.drift_std_mm": "slow random drift of the master end: standard deviation (mm)",
     "disturbance.drift_time_constant_s": "its time constant (s)",
     "run.controllers": "controllers to run: dmc, qdmc, pid, each optionally `:position` or `:pose`",
+    "outputs.figures": "write the PNG figures (`--no-figures` turns them off too)",
+    "outputs.timeseries": "write timeseries.csv",
     "run.transient_s": "metrics after the transient start here (s); default 0.3 s (paper), the start ramp (seam)",
 }
 
@@ -120,6 +123,7 @@ _SECTIONS = [
     ("limits", S.LimitsSpec),
     ("disturbance", S.DisturbanceSpec),
     ("run", S.RunSpec),
+    ("outputs", S.OutputsSpec),
 ]
 
 
@@ -175,6 +179,7 @@ def rows() -> list[tuple[str, str, str, str, str]]:
     for name in ("name", "description", "seed"):
         out.append(("(top level)", name, _type(top[name]), _default(top[name]), DESCRIPTIONS[name]))
     out.append(("(top level)", "extends", "string", "none", DESCRIPTIONS["extends"]))
+    out.append(("(top level)", "include", "list of strings", "`[]`", DESCRIPTIONS["include"]))
     for section, model in _SECTIONS[1:]:
         for name, f in model.model_fields.items():
             key = _key(section, name)

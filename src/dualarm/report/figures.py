@@ -327,10 +327,11 @@ def fig7_error(result, path) -> Path:
 
     fig = _new_figure(12.0, 8.0, left=0.07, right=0.93, bottom=0.07, top=0.91, hspace=0.08, wspace=0.12)
     axs = fig.subplots(3, 2, sharex="col", gridspec_kw={"width_ratios": [1.0, 1.3]})
-    band = PAPER_BAND_UNITS
+    paper_path = _unit_name(result) != "mm"  # the paper's band means nothing on a seam
+    band = PAPER_BAND_UNITS if paper_path else 0.0
     for i in range(3):
         ax_full, ax_zoom = axs[i]
-        zmax = band
+        zmax = band if paper_path else 1e-6
         for j, r in enumerate(runs):
             col, ls = styles.get(r.controller, (extra[j % len(extra)], "-."))
             t = np.asarray(r.t_s, dtype=float)
@@ -344,8 +345,9 @@ def fig7_error(result, path) -> Path:
             if tr is None or not np.any(t >= tr - 1e-12):
                 zmax = max(zmax, float(np.nanmax(np.abs(e))))
         for ax in (ax_full, ax_zoom):
-            ax.axhline(band, color="k", ls="--", lw=0.9, label=f"paper band \u00b1{band:g}")
-            ax.axhline(-band, color="k", ls="--", lw=0.9)
+            if paper_path:
+                ax.axhline(band, color="k", ls="--", lw=0.9, label=f"paper band \u00b1{band:g}")
+                ax.axhline(-band, color="k", ls="--", lw=0.9)
             ax.axhline(0.0, color="0.6", lw=0.6)
             if tr is not None:
                 ax.axvline(tr, color="tab:gray", ls="-.", lw=1.0, label=f"transient end {tr:g} s")

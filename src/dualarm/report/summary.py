@@ -31,5 +31,11 @@ def summary_table(metrics: dict) -> Table:
         rel = m["relative_position_error"]
         st = m["step_time_us"]
         t.add_row("", "|rel|", _fmt(rel["rms"]), _fmt(rel["max"], ".5f"), _fmt(m["relative_position_error_mm"]["max"], ".3f"), "", "")
+        rot = m.get("orientation_error_deg")
+        if rot is not None:
+            t.add_row("", "rot [deg]", _fmt(rot["rms"]), _fmt(rot["max"], ".5f"), "", "", "")
+        lim = m.get("limits", {})
+        if lim.get("qp_fallbacks"):
+            t.add_row("", "QP", f"{lim['qp_fallbacks']} fallbacks", "", "", "", "")
         t.add_row("", "step", f"{st['median']:.1f} us", f"p99 {st['p99']:.1f} us", "", "", "", end_section=True)
     return t

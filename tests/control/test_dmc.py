@@ -236,3 +236,16 @@ def test_compiled_kernel_equals_numpy_reference(alpha):
         np.testing.assert_allclose(fast.prediction, ref.prediction, atol=1e-12)
         np.testing.assert_allclose(fast.last_correction, ref.last_correction, atol=1e-12)
         y = 0.8 * y + 0.2 * u1 + rng.normal(0, 1e-3, 3)
+
+
+def test_next_prediction_is_the_first_row_of_prediction():
+    rng = np.random.default_rng(12)
+    a = random_mimo(rng, N=40, ny=3, nu=3)
+    for be in ("numpy", "auto"):
+        c = DMC(a, 15, 6, R=0.2, backend=be)
+        c.reset(np.zeros(3), np.zeros(3))
+        y = np.zeros(3)
+        for k in range(30):
+            c.step(y, np.tile([np.cos(k / 7), 0.2, -0.1], (15, 1)))
+            np.testing.assert_allclose(c.next_prediction, c.prediction[0], atol=1e-14)
+            y = y + 0.1 * rng.normal(size=3)

@@ -214,3 +214,11 @@ def test_move_matrix_limits_every_move():
     assert q.fallbacks == 0
     with pytest.raises(ConfigError, match="move_matrix"):
         q.update_move_matrix(np.ones((5, 3)))
+
+
+def test_next_prediction_matches_prediction():
+    a = second_order_mimo(N=60)
+    q = QDMC(a, 15, 5, R=0.1, du_max=0.002)
+    q.reset(np.zeros(3), np.zeros(3))
+    q.step(np.zeros(3), np.ones((15, 3)))
+    np.testing.assert_allclose(q.next_prediction, q.prediction[0], atol=1e-14)

@@ -275,6 +275,12 @@ class DMC:
         return y.reshape(self.P, self.ny)
 
     @property
+    def next_prediction(self) -> np.ndarray:
+        """y(k+1|k), the first row of :attr:`prediction`, cheaply: only the applied move reaches k+1, (ny,)."""
+        self._sync()
+        return self._free[: self.ny] + self.a[0] @ self._du
+
+    @property
     def free_response(self) -> np.ndarray:
         """Corrected free response y_P0(k+1..k+P) used at the last step, (P, ny)."""
         self._sync()

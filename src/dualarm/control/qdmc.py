@@ -198,6 +198,10 @@ class QDMC(DMC):
         y = self._free + self.A @ self._dU
         return y.reshape(self.P, self.ny)
 
+    @property
+    def next_prediction(self) -> np.ndarray:
+        return self._free[: self.ny] + self.a[0] @ self._dU[: self.nu]
+
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         M, P, nu, ny = self.M, self.P, self.nu, self.ny
         lo, hi = [self._lb_simple], [self._ub_simple]

@@ -17,6 +17,7 @@ Pure functions on arrays; :class:`FrameChain` bundles one cell's transforms.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,9 +67,26 @@ def rotation_error(R_actual, R_desired) -> np.ndarray:
     return np.asarray(smb.trlog(R, twist=True), dtype=float) if not np.allclose(R, np.eye(3)) else np.zeros(3)
 
 
+def _exp_one(x: float, y: float, z: float) -> np.ndarray:
+    th = math.sqrt(x * x + y * y + z * z)
+    if th < 1e-8:
+        return np.array([[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]])
+    kx, ky, kz = x / th, y / th, z / th
+    s, c = math.sin(th), 1.0 - math.cos(th)
+    return np.array(
+        [
+            [1.0 - c * (ky * ky + kz * kz), -s * kz + c * kx * ky, s * ky + c * kx * kz],
+            [s * kz + c * kx * ky, 1.0 - c * (kx * kx + kz * kz), -s * kx + c * ky * kz],
+            [-s * ky + c * kx * kz, s * kx + c * ky * kz, 1.0 - c * (kx * kx + ky * ky)],
+        ]
+    )
+
+
 def exp_so3(w) -> np.ndarray:
     """Rotation matrix of a rotation vector (rad), or a stack (n, 3) -> (n, 3, 3) (Rodrigues)."""
     w = np.asarray(w, dtype=float)
+    if w.shape == (3,):  # the closed loop's case: plain floats are ~20x faster than array ops here
+        return _exp_one(float(w[0]), float(w[1]), float(w[2]))
     single = w.ndim == 1
     ws = w[None] if single else w
     th = np.linalg.norm(ws, axis=1)
@@ -98,6 +116,14 @@ def log_so3(R) -> np.ndarray:
     closed form loses accuracy, go to scipy.
     """
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        vx, vy, vz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+        c = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5))
+        th = math.acos(c)
+        if th > math.pi - 1e-3:
+            return Rotation.from_matrix(R).as_rotvec()
+        f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
+        return np.array([f * vx, f * vy, f * vz])
     single = R.ndim == 2
     Rs = R[None] if single else R
     v = np.stack([Rs[:, 2, 1] - Rs[:, 1, 2], Rs[:, 0, 2] - Rs[:, 2, 0], Rs[:, 1, 0] - Rs[:, 0, 1]], axis=1)

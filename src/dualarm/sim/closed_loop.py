@@ -197,10 +197,9 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         step_time[k] = (time.perf_counter_ns() - t0) * 1e-9
         command[k] = u
         if has_pred:
-            pr = controller.prediction
-            predicted[k + 1] = pr[0]
+            predicted[k + 1] = controller.next_prediction
             if k % SNAPSHOT_EVERY == 0:
-                snapshots[k] = pr[:, :3].copy()
+                snapshots[k] = controller.prediction[:, :3].copy()
         T_cmd = np.eye(4)
         T_cmd[:3, :3] = exp_so3(R_task @ u[3:]) @ R0 if pose else R_next
         T_cmd[:3, 3] = R_task @ u[:3] + o_task

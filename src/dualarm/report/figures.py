@@ -350,7 +350,7 @@ def fig7_error(result, path) -> Path:
                 ax.axhline(-band, color="k", ls="--", lw=0.9)
             ax.axhline(0.0, color="0.6", lw=0.6)
             if tr is not None:
-                ax.axvline(tr, color="tab:gray", ls="-.", lw=1.0, label=f"transient end {tr:g} s")
+                ax.axvline(tr, color="tab:gray", ls="-.", lw=1.0, label=f"transient end {tr:.3g} s")
             ax.grid(True, alpha=0.3)
         ax_full.set_ylabel(f"e_{AXES[i]} ({_unit_name(result)})")
         tmax = max(float(r.t_s[-1]) for r in runs)

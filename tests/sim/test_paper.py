@@ -132,3 +132,25 @@ def test_latency_costs_accuracy_not_stability():
         out[(lat, comp)] = r.metrics["controllers"]["dmc"]["relative_position_error_mm"]["rms"]
     assert out[(50.0, True)] == pytest.approx(out[(0.0, True)], rel=0.05)
     assert out[(50.0, False)] > 5 * out[(50.0, True)]
+
+
+def _close(a, b, path="metrics"):
+    if isinstance(a, dict):
+        assert set(a) == set(b), f"{path}: keys differ: {set(a) ^ set(b)}"
+        for k in a:
+            _close(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), f"{path}: {a} != {b}"
+    else:
+        assert a == b, f"{path}: {a!r} != {b!r}"
+
+
+def test_results_match_the_golden_metrics(paper):
+    """Speed work must not change the results: the paper preset's metrics to 1e-9 (tests/data/regenerate_golden.py)."""
+    import json
+    from pathlib import Path
+
+    from dualarm.report.metrics import without_timing
+
+    golden = json.loads((Path(__file__).resolve().parents[1] / "data" / "golden_paper_metrics.json").read_text())
+    _close(without_timing(paper.metrics), golden)

@@ -177,3 +177,13 @@ def compute_metrics(result) -> dict:
         )
     out["claims"] = claims
     return out
+
+
+def without_timing(metrics: dict) -> dict:
+    """A deep copy of ``metrics`` without the wall-clock figures, which vary from run to run."""
+    import json
+
+    out = json.loads(json.dumps(metrics))
+    for c in out["controllers"].values():
+        c.pop("step_time_us", None)
+    return out

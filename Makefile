@@ -31,6 +31,7 @@ test: install-test
 	$(PY) -m pytest -q -n 2 tests
 
 bench: install-test
+	$(PIP) install --quiet -e '.[test,bench]'
 	$(PY) bench/run.py
 
 clean:

@@ -18,9 +18,11 @@ never change, which is exactly the case dual active-set methods are made for;
 the workspace (``daqp.Model``) is set up once and each sample only updates
 the linear term and the bounds (and the constraint matrix when the joint map
 G changes), warm-started from the previous sample's active set.  Measured
-here on the paper's problem (3 axes, P = M = 50, move and box limits):
-re-solving from scratch with ``daqp.solve`` took about 500 us a step, the
-persistent workspace about 210 us (median; see bench/RESULTS.md).
+here on the benchmark problem (3 axes, P = M = 50, move and box limits;
+bench/RESULTS.md, one run): re-solving from scratch with ``daqp.solve``
+470 us a step (median; p99 6.7 ms), the persistent workspace 192 us (p99
+411 us), OSQP with warm start 756 us, cvxpy + OSQP 6 ms; almost all of
+QDMC.step (187 us) is daqp's own work.
 A status other than optimal is never ignored: the controller applies a safe
 move (the unconstrained move clipped to the move and command limits), counts
 the event in :attr:`QDMC.fallbacks` and keeps the last status in

@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 
 from dualarm import __version__
-from dualarm.errors import DualArmError
+from dualarm.errors import ConfigError, DualArmError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -97,6 +97,15 @@ def _write_outputs(result, out: Path, figures: bool) -> None:
         raise
 
 
+def _named(exc: DualArmError, source: str) -> DualArmError:
+    """The same error, its message prefixed with the scenario it came from (unless it names it already)."""
+    if source in str(exc) or not isinstance(exc, ConfigError):
+        return exc
+    e = ConfigError(f"{source}: {exc}")
+    e.field = getattr(exc, "field", None)
+    return e
+
+
 def _cmd_run(args) -> int:
     from rich.console import Console
 
@@ -104,7 +113,10 @@ def _cmd_run(args) -> int:
     from dualarm.report.summary import summary_table
 
     sc = load_scenario(args.scenario)
-    result = simulate(sc, controllers=args.controller)
+    try:
+        result = simulate(sc, controllers=args.controller)
+    except ConfigError as exc:
+        raise _named(exc, args.scenario) from None
     _write_outputs(result, args.out, figures=not args.no_figures)
     if not args.quiet:
         Console(width=max(100, shutil.get_terminal_size().columns)).print(summary_table(result.metrics))
@@ -125,7 +137,10 @@ def _cmd_validate(args) -> int:
     from dualarm.sim.cell import build_cell
 
     sc = load_scenario(args.scenario)
-    cell = build_cell(sc)
+    try:
+        cell = build_cell(sc)
+    except ConfigError as exc:
+        raise _named(exc, args.scenario) from None
     print(f"{args.scenario}: valid ({cell.samples} samples, both arms reach the whole path)")
     return 0
 

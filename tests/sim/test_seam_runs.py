@@ -90,3 +90,24 @@ CSV_PATH = '[path]\nkind = "csv"\nfile = "seam.csv"\n'
 )
 def test_bad_seam_input(tmp_path, capsys, body, needle, csv_text):
     _bad_run(tmp_path, capsys, body, needle, csv_text)
+
+
+@pytest.mark.parametrize(
+    "path_table",
+    [
+        '[path]\nkind = "arc"\ncenter_mm = [0.0, 0.0, 0.0]\nradius_mm = 40.0\nstart_angle_deg = -60.0\nsweep_deg = 120.0\n',
+        '[path]\nkind = "spline"\npoints_mm = [[0.0, -30.0, 0.0], [10.0, 0.0, 0.0], [0.0, 30.0, 0.0], [-10.0, 50.0, 0.0]]\n',
+    ],
+    ids=["arc", "spline"],
+)
+def test_arc_and_spline_seams_build_and_follow_the_seam(tmp_path, path_table):
+    sc = load_scenario(_file(tmp_path, 'extends = "seam-line"\nname = "g"\n' + path_table))
+    cell = build_cell(sc)
+    # the master's planned end traces the seam at the weld speed (mm/s) in its cruise
+    p = cell.master_plan[: cell.samples + 1, :3, 3]
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / cell.period_s
+    assert v.max() == pytest.approx(sc.path.speed_mm_s * 1e-3, rel=1e-3)
+    # the torch keeps its stand-off from the seam point
+    torch = cell.master_plan[: cell.samples + 1] @ cell.T_me_st_path[: cell.samples + 1]
+    d = np.linalg.norm(torch[:, :3, 3] - p, axis=1)
+    np.testing.assert_allclose(d, sc.path.stand_off_mm * 1e-3, atol=1e-9)

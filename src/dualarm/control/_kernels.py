@@ -42,26 +42,22 @@ def dmc_step_kernel(pred, a_flat, K1, h_flat, alpha_pow, buf, w_in, y):  # pragm
     o_d = o_u + nu
     o_f = o_d + nu
     o_e = o_f + PN
-    e0 = np.empty(ny)
     for o in range(ny):
-        e0[o] = y[o] - pred[o]
-        buf[o] = e0[o]
+        buf[o] = y[o] - pred[o]  # e(k) = y(k) - y(k|k-1)
     # correction (eq. 10) and shift by one sample, last value held
     for i in range(N - 1):
         for o in range(ny):
             r = i * ny + o
-            pred[r] = pred[r + ny] + h_flat[r + ny] * e0[o]
+            pred[r] = pred[r + ny] + h_flat[r + ny] * buf[o]
     for o in range(ny):
         r = (N - 1) * ny + o
-        pred[r] = pred[r] + h_flat[r] * e0[o]
-    if soften:
-        for o in range(ny):
-            w_now = 2.0 * w_in[o] - w_in[ny + o] if P > 1 else w_in[o]
-            e0[o] = w_now - y[o]
+        pred[r] = pred[r] + h_flat[r] * buf[o]
     for r in range(PN):
         w = w_in[r]
         if soften:
-            w -= alpha_pow[r] * e0[r % ny]
+            o = r % ny
+            w_now = 2.0 * w_in[o] - w_in[ny + o] if P > 1 else w_in[o]
+            w -= alpha_pow[r] * (w_now - y[o])
         buf[o_f + r] = pred[r]
         buf[o_e + r] = w - pred[r]
     for j in range(nu):

@@ -231,6 +231,7 @@ class DMC:
         self._u = u0v.copy()
         if hasattr(self, "_buf"):
             self._buf[:] = 0.0
+            self._v_u[:] = self._u
         self._free = self._pred[: self.P * self.ny].copy()
         self._err = np.zeros(self.P * self.ny)
         self._du = np.zeros(self.nu)
@@ -240,6 +241,7 @@ class DMC:
     @property
     def u(self):
         """The last absolute command u(k) (copy)."""
+        self._sync()
         return self._out(self._u.copy(), self.nu)
 
     @property
@@ -251,6 +253,7 @@ class DMC:
     def _sync(self) -> None:
         """After compiled steps, expose the kernel's buffer as the NumPy path's state."""
         if self.backend == "numba" and self.k:
+            self._u = self._v_u.copy()
             self._free, self._err = self._v_free, self._v_err
             self._du = self._v_du.copy()
             self._last_corr = self._v_e.copy()
@@ -341,12 +344,11 @@ class DMC:
             y = np.asarray(y_measured, dtype=float).reshape(-1)
             if y.shape != (self.ny,):
                 raise ConfigError(f"must have {self.ny} elements, got {y.size}", "y_measured")
-        self._v_u[:] = self._u
+        # the command lives in the kernel's buffer between samples (reset puts u0 there)
         dmc_step_kernel(self._pred, self._a_flat, self._K1, self._h_flat, self._alpha_vec, self._buf, r.reshape(-1), y)
         self.k += 1
         u = self._v_u.copy()
-        self._u = u
-        return float(u[0]) if self._siso and self.nu == 1 else u.copy()
+        return float(u[0]) if self._siso else u
 
     def _soften(self, w: np.ndarray, y_measured) -> np.ndarray:
         """Reference softening (see ``alpha``): ``w(k+i) - alpha**i * (w(k) - y(k))``."""

@@ -101,9 +101,7 @@ def _named(exc: DualArmError, source: str) -> DualArmError:
     """The same error, its message prefixed with the scenario it came from (unless it names it already)."""
     if source in str(exc) or not isinstance(exc, ConfigError):
         return exc
-    e = ConfigError(f"{source}: {exc}")
-    e.field = getattr(exc, "field", None)
-    return e
+    return ConfigError(f"{source}: {exc}", getattr(exc, "field", None), prefix=False)
 
 
 def _cmd_run(args) -> int:

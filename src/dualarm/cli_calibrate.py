@@ -49,9 +49,7 @@ _FLAG = {
 
 
 def _err(message: str, field: str | None = None) -> ConfigError:
-    e = ConfigError(message)
-    e.field = field
-    return e
+    return ConfigError(message, field, prefix=False)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -18,14 +18,16 @@ class DualArmError(Exception):
 class ConfigError(DualArmError, ValueError):
     """A scenario, preset or argument is invalid (bad field, unknown key, ...).
 
-    ``field`` names the offending key (dotted path) when known.
+    ``field`` names the offending key (dotted path) when known; it is put in
+    front of the message unless ``prefix=False`` (for messages that already
+    name the file, row or key themselves).
     """
 
     exit_code = 2
 
-    def __init__(self, message: str, field: str | None = None):
+    def __init__(self, message: str, field: str | None = None, *, prefix: bool = True):
         self.field = field
-        super().__init__(f"{field}: {message}" if field else message)
+        super().__init__(f"{field}: {message}" if field and prefix else message)
 
 
 class UnreachableTarget(DualArmError):

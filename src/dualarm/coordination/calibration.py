@@ -63,10 +63,7 @@ METHODS = ("ransac", "lstsq")
 
 
 def _err(message: str, field: str | None = None) -> ConfigError:
-    """A ConfigError whose message already names what it needs to (no field prefix)."""
-    e = ConfigError(message)
-    e.field = field
-    return e
+    return ConfigError(message, field, prefix=False)
 
 
 # ------------------------------------------------------------------ fitting

@@ -185,9 +185,7 @@ def _seam_geometry(sc: Scenario):
         text = msg.split(": ", 1)[-1]
         for a, b in names.items():
             text = text.replace(a, b)
-        e = ConfigError(f"path.{field}: {text}" if field else msg)
-        e.field = f"path.{field}"
-        raise e from None
+        raise ConfigError(f"path.{field}: {text}" if field else msg, f"path.{field}", prefix=False) from None
 
 
 def _disturbance(sc: Scenario, n: int, T: float, R_w_wp: np.ndarray) -> np.ndarray:

@@ -28,10 +28,7 @@ Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
 def _err(message: str, field: str | None = None) -> ConfigError:
-    """A ConfigError whose message already names what it needs to (no field prefix added)."""
-    e = ConfigError(message)
-    e.field = field
-    return e
+    return ConfigError(message, field, prefix=False)
 
 
 class _Model(BaseModel):

@@ -15,7 +15,7 @@ def summary_table(metrics: dict) -> Table:
     tr = metrics["transient_s"]
     scale = "lengths in mm" if units.get("length") == "mm" else f"1 paper unit = {units['paper_unit_m'] * 1e3:g} mm"
     t = Table(title=f"{metrics['scenario']}: slave tracking ({scale}; max after t >= {tr:.3g} s)")
-    for col in ("ctrl", "axis", "RMS [u]", "max [u]", "max [mm]", "overshoot", "settle [s]"):
+    for col in ("ctrl", "axis", "RMS (unit)", "max (unit)", "max (mm)", "overshoot", "settle (s)"):
         t.add_column(col, justify="left" if col in ("ctrl", "axis") else "right")
     for name, m in metrics["controllers"].items():
         for i, (ax, a) in enumerate(m["axes"].items()):
@@ -33,7 +33,7 @@ def summary_table(metrics: dict) -> Table:
         t.add_row("", "|rel|", _fmt(rel["rms"]), _fmt(rel["max"], ".5f"), _fmt(m["relative_position_error_mm"]["max"], ".3f"), "", "")
         rot = m.get("orientation_error_deg")
         if rot is not None:
-            t.add_row("", "rot [deg]", _fmt(rot["rms"]), _fmt(rot["max"], ".5f"), "", "", "")
+            t.add_row("", "rot (deg)", _fmt(rot["rms"]), _fmt(rot["max"], ".5f"), "", "", "")
         lim = m.get("limits", {})
         if lim.get("qp_fallbacks"):
             t.add_row("", "QP", f"{lim['qp_fallbacks']} fallbacks", "", "", "", "")

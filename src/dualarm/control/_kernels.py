@@ -9,6 +9,8 @@ forces the NumPy path, which the tests compare it with.
 
 from __future__ import annotations
 
+import numpy as np
+
 try:
     from numba import njit
 
@@ -72,5 +74,3 @@ def dmc_step_kernel(pred, a_flat, K1, h_flat, alpha_pow, buf, w_in, y):  # pragm
             s += a_flat[r, j] * buf[o_d + j]
         pred[r] += s
 
-
-import numpy as np  # noqa: E402  (numba resolves np at compile time)

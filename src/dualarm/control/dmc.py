@@ -190,8 +190,8 @@ class DMC:
         if al is None or al.shape != (ny,) or not np.all(np.isfinite(al)) or np.any(al < 0) or np.any(al >= 1):
             raise ConfigError(f"must be in [0, 1), scalar or one per output, got {alpha!r}", "alpha")
         self.alpha = al.copy()
-        # alpha**i for i = 1..P, time-major (P*ny,); None when off
-        self._alpha_pow = (al[None, :] ** np.arange(1, P + 1)[:, None]).reshape(P * ny) if np.any(al > 0) else None
+        # alpha**i for i = 1..P, time-major (P*ny,); empty when softening is off
+        self._alpha_pow = (al[None, :] ** np.arange(1, P + 1)[:, None]).reshape(P * ny) if np.any(al > 0) else np.zeros(0)
         # response of the N-sample prediction to the first move: (N*ny, nu)
         self._a_flat = a.reshape(N * ny, nu).copy()
         self._h_flat = np.ascontiguousarray(hv.reshape(N * ny))
@@ -199,7 +199,6 @@ class DMC:
             raise ConfigError(f"must be 'auto' or 'numpy', got {backend!r}", "backend")
         self.backend = "numba" if (backend == "auto" and HAVE_NUMBA) else "numpy"
         PN = P * ny
-        self._PN = PN
         self._ref_shape = (P, ny)
         self._buf = np.zeros(ny + 2 * nu + 2 * PN)
         b = self._buf
@@ -207,12 +206,10 @@ class DMC:
         # views into the kernel's buffer
         self._v_e, self._v_u, self._v_du = b[:ny], b[ny : ny + nu], b[ny + nu : o_f]
         self._v_free, self._v_err = b[o_f : o_f + PN], b[o_f + PN :]
-        self._alpha_vec = self._alpha_pow if self._alpha_pow is not None else np.zeros(0)
         if self.backend == "numba":
             # load (or compile) the kernel now, not in the first control sample
             dmc_step_kernel(
-                self._pred.copy() if hasattr(self, "_pred") else np.zeros(N * ny), self._a_flat, self._K1, self._h_flat,
-                self._alpha_vec, self._buf.copy(), np.zeros(PN), np.zeros(ny),
+                np.zeros(N * ny), self._a_flat, self._K1, self._h_flat, self._alpha_pow, b.copy(), np.zeros(PN), np.zeros(ny)
             )
         self.reset()
 
@@ -293,12 +290,20 @@ class DMC:
     def _out(self, v: np.ndarray, n: int):
         return float(v[0]) if (self._siso and n == 1) else v
 
+    def _measurement(self, y_measured) -> np.ndarray:
+        """y(k) as a float (ny,) array, checked."""
+        y = y_measured
+        if type(y) is np.ndarray and y.shape == (self.ny,) and y.dtype == np.float64:
+            return y
+        y = np.asarray(y_measured, dtype=float).reshape(-1)
+        if y.shape != (self.ny,):
+            raise ConfigError(f"must have {self.ny} elements, got {y.size}", "y_measured")
+        return y
+
     def _free_response(self, y_measured) -> np.ndarray:
         """Feedback correction (eq. 9-10) and shift; returns the full free response (N*ny,)."""
         ny = self.ny
-        y = np.asarray(y_measured, dtype=float).reshape(-1)
-        if y.shape != (ny,):
-            raise ConfigError(f"must have {ny} elements, got {y.size}", "y_measured")
+        y = self._measurement(y_measured)
         pred = self._pred
         # e(k) = y(k) - y(k|k-1): the first block is the prediction for now
         e = y - pred[:ny]
@@ -339,20 +344,16 @@ class DMC:
         r = reference
         if not (type(r) is np.ndarray and r.shape == self._ref_shape and r.dtype == np.float64 and r.flags.c_contiguous):
             r = np.ascontiguousarray(self._reference(reference))
-        y = y_measured
-        if not (type(y) is np.ndarray and y.shape == (self.ny,) and y.dtype == np.float64):
-            y = np.asarray(y_measured, dtype=float).reshape(-1)
-            if y.shape != (self.ny,):
-                raise ConfigError(f"must have {self.ny} elements, got {y.size}", "y_measured")
+        y = self._measurement(y_measured)
         # the command lives in the kernel's buffer between samples (reset puts u0 there)
-        dmc_step_kernel(self._pred, self._a_flat, self._K1, self._h_flat, self._alpha_vec, self._buf, r.reshape(-1), y)
+        dmc_step_kernel(self._pred, self._a_flat, self._K1, self._h_flat, self._alpha_pow, self._buf, r.reshape(-1), y)
         self.k += 1
         u = self._v_u.copy()
         return float(u[0]) if self._siso else u
 
     def _soften(self, w: np.ndarray, y_measured) -> np.ndarray:
         """Reference softening (see ``alpha``): ``w(k+i) - alpha**i * (w(k) - y(k))``."""
-        if self._alpha_pow is None:
+        if not self._alpha_pow.size:
             return w
         ny = self.ny
         w_now = 2.0 * w[:ny] - w[ny : 2 * ny] if self.P > 1 else w[:ny]

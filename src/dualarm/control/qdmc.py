@@ -154,6 +154,11 @@ class QDMC(DMC):
         if ns:
             lb[nx:] = 0.0
         self._lb_simple, self._ub_simple = lb, ub
+        # the parts of the bounds that never change
+        self._inf_y = np.full(P * ny, _INF)
+        self._g_tiled = None if self._G is None else np.tile(self._g, M)
+        self._umin_off = np.full(nu, -_INF) if self.u_min is None else None
+        self._umax_off = np.full(nu, _INF) if self.u_max is None else None
         self._active = self.du_max is not None or self._has_box or self._has_ylim or self._G is not None
         self._sense = np.zeros(self._n + self._C.shape[0], dtype=np.int32)
 
@@ -179,7 +184,6 @@ class QDMC(DMC):
     def reset(self, y0=None, u0=None) -> None:
         super().reset(y0, u0)
         if hasattr(self, "_n"):
-            self._x = np.zeros(self._n)
             self._dU = np.zeros(self.M * self.nu)
             # a fresh solver workspace: reset() must forget the old active set
             self._model = None
@@ -208,21 +212,21 @@ class QDMC(DMC):
         M, P, nu, ny = self.M, self.P, self.nu, self.ny
         lo, hi = [self._lb_simple], [self._ub_simple]
         if self._has_box:
-            umin = np.full(nu, -_INF) if self.u_min is None else self.u_min - self._u
-            umax = np.full(nu, _INF) if self.u_max is None else self.u_max - self._u
+            umin = self._umin_off if self.u_min is None else self.u_min - self._u
+            umax = self._umax_off if self.u_max is None else self.u_max - self._u
             lo.append(np.tile(umin, M))
             hi.append(np.tile(umax, M))
         if self._has_ylim:
-            ymax = np.full(P * ny, _INF) if self.y_max is None else np.tile(self.y_max, P) - self._free
-            ymin = np.full(P * ny, -_INF) if self.y_min is None else np.tile(self.y_min, P) - self._free
-            lo.append(np.full(P * ny, -_INF))
+            inf = self._inf_y
+            ymax = inf if self.y_max is None else np.tile(self.y_max, P) - self._free
+            ymin = -inf if self.y_min is None else np.tile(self.y_min, P) - self._free
+            lo.append(-inf)
             hi.append(ymax)
             lo.append(ymin)
-            hi.append(np.full(P * ny, _INF))
+            hi.append(inf)
         if self._G is not None:
-            g = np.tile(self._g, M)
-            lo.append(-g)
-            hi.append(g)
+            lo.append(-self._g_tiled)
+            hi.append(self._g_tiled)
         return np.concatenate(lo), np.concatenate(hi)
 
     def _safe_move(self) -> np.ndarray:
@@ -268,11 +272,9 @@ class QDMC(DMC):
             self.last_status = int(flag)
             self.last_iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
             if flag in _SOLVED and np.all(np.isfinite(x)):
-                self._x = np.asarray(x, dtype=float)
-                dU = self._x[:nx]
+                dU = np.asarray(x[:nx], dtype=float)
             else:
                 self.fallbacks += 1
-                self._x = np.zeros(self._n)
                 dU = np.zeros(nx)
                 dU[: self.nu] = self._safe_move()
         self._dU = dU

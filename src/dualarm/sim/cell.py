@@ -72,10 +72,12 @@ class Cell:
         return ArmPlant(self.master, self.servo())
 
     def task_to_world(self, p_task) -> np.ndarray:
-        return self.T_w_task[:3, :3] @ np.asarray(p_task) + self.T_w_task[:3, 3]
+        """Task-frame point(s) (3,) or (n, 3) to the world (m)."""
+        return np.asarray(p_task) @ self.T_w_task[:3, :3].T + self.T_w_task[:3, 3]
 
     def world_to_task(self, p_w) -> np.ndarray:
-        return self.T_w_task[:3, :3].T @ (np.asarray(p_w) - self.T_w_task[:3, 3])
+        """World point(s) (3,) or (n, 3) to the task frame (m)."""
+        return (np.asarray(p_w) - self.T_w_task[:3, 3]) @ self.T_w_task[:3, :3]
 
     def master_feedforward(self) -> np.ndarray:
         """Joint commands that make the master's second-order servos follow their plan.

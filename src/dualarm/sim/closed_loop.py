@@ -40,7 +40,7 @@ SNAPSHOT_EVERY = 100
 def controller_outputs(name: str, scenario) -> str:
     """'position' or 'pose' for a controller name such as ``qdmc:pose``."""
     try:
-        kind, outputs = parse_controller(name)
+        _, outputs = parse_controller(name)
     except ValueError as exc:
         raise ConfigError(str(exc), "controller") from None
     return outputs or scenario.dmc.outputs
@@ -74,14 +74,13 @@ def qdmc_limits(cell: Cell, ny: int) -> dict:
     lim = cell.scenario.limits
     T = cell.period_s
     kw: dict = {"slack_weight": lim.slack_weight}
-    inf = np.inf
     if lim.slave_speed_m_s is not None or lim.slave_angular_speed_deg_s is not None:
-        du = np.full(ny, inf)
+        du = np.full(ny, 1e30)  # no limit on an axis without one
         if lim.slave_speed_m_s is not None:
             du[:3] = lim.slave_speed_m_s * T
         if ny == 6 and lim.slave_angular_speed_deg_s is not None:
             du[3:] = math.radians(lim.slave_angular_speed_deg_s) * T
-        kw["du_max"] = np.where(np.isfinite(du), du, 1e30)
+        kw["du_max"] = du
     for key, arg in (("workspace_min_mm", "u_min"), ("workspace_max_mm", "u_max"), ("output_min_mm", "y_min"), ("output_max_mm", "y_max")):
         v = getattr(lim, key)
         if v is not None:
@@ -124,8 +123,8 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     T_me_st_path = cell.T_me_st_path
     dist = cell.disturbance_w
     R_task = cell.T_w_task[:3, :3]
-    o_task = cell.T_w_task[:3, 3]
     R0 = cell.R_home
+    to_task = cell.world_to_task
     p_me_plan = cell.master_plan[:, :3, 3]
     R_me_plan = cell.master_plan[:, :3, :3]
     R_st_plan = cell.R_slave_tool
@@ -139,7 +138,8 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     command = np.empty((n, ny))
     master_actual = np.empty((n, 3))
     deviation = np.empty((n, 3))
-    orient_err = np.empty(n)
+    R_actual = np.empty((n, 3, 3))  # torch orientation, and its desired one, for the orientation error
+    R_desired = np.empty((n, 3, 3))
     q_m = np.empty((n, 6))
     q_s = np.empty((n, 6))
     q_s_cmd = np.empty((n, 6))
@@ -148,7 +148,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     sensor_pose_hist = np.empty((n, 4, 4))
 
     def measured(T_st):
-        p = R_task.T @ (T_st[:3, 3] - o_task)
+        p = to_task(T_st[:3, 3])
         if not pose:
             return p
         return np.concatenate([p, R_task.T @ log_so3(T_st[:3, :3] @ R0.T)])
@@ -168,9 +168,10 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         q_s[k] = slave.q
         q_m[k] = master.q
         T_des = T_me @ T_me_st_path[k]
-        reference[k] = R_task.T @ (T_des[:3, 3] - o_task)
-        orient_err[k] = rotation_angle(T_st[:3, :3], T_des[:3, :3])
-        master_actual[k] = R_task.T @ (T_me[:3, 3] - o_task)
+        reference[k] = to_task(T_des[:3, 3])
+        R_actual[k] = T_st[:3, :3]
+        R_desired[k] = T_des[:3, :3]
+        master_actual[k] = to_task(T_me[:3, 3])
         T_sensor = T_st @ mount
         sensor_pose_hist[k] = T_sensor
         sensor.acquire(k, T_sensor, T_me[:3, 3], T_me[:3, :3])
@@ -185,8 +186,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         sl = slice(k + 1, k + 1 + P)
         # desired torch over the horizon: (deviation applied to the master plan) @ T_me_st
         p_ref_w = p_me_plan[sl] + estimator.deviation_at(horizon_s) + off_plan[sl] @ dev_R.T
-        ref = (p_ref_w - o_task) @ R_task
-        R_next = dev_R @ R_st_plan[k + 1]
+        ref = to_task(p_ref_w)
         if pose:
             R_ref = dev_R @ R_st_plan[sl] @ R0.T
             ref = np.hstack([ref, log_so3(R_ref) @ R_task])
@@ -201,8 +201,9 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
             if k % SNAPSHOT_EVERY == 0:
                 snapshots[k] = controller.prediction[:, :3].copy()
         T_cmd = np.eye(4)
-        T_cmd[:3, :3] = exp_so3(R_task @ u[3:]) @ R0 if pose else R_next
-        T_cmd[:3, 3] = R_task @ u[:3] + o_task
+        # position outputs: the desired orientation of the next sample, open loop
+        T_cmd[:3, :3] = exp_so3(R_task @ u[3:]) @ R0 if pose else dev_R @ R_st_plan[k + 1]
+        T_cmd[:3, 3] = cell.task_to_world(u[:3])
         q_s_cmd[k] = slave.solve(T_cmd, sample=k + 1, period_s=T)
         slave.command_joints(q_s_cmd[k])
         master.command_joints(q_ff[k])
@@ -219,7 +220,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         predicted=predicted[:, :3].copy(),
         command=command[:, :3].copy(),
         master_actual=master_actual,
-        master_planned=(p_me_plan[:n] - o_task) @ R_task,
+        master_planned=to_task(p_me_plan[:n]),
         deviation_estimate=deviation,
         q_master=q_m,
         q_slave=q_s,
@@ -232,7 +233,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
             "estimator_updates": estimator.updates,
         },
         outputs=outputs,
-        orientation_error_rad=orient_err,
+        orientation_error_rad=rotation_angle(R_actual, R_desired),
         command_full=command,
         q_slave_command=q_s_cmd,
         controller_stats=extra,

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualarm.control._kernels import HAVE_NUMBA, dmc_step_kernel
+from dualarm.control._kernels import HAVE_NUMBA, dmc_workspace, dmc_ws_step, workspace_layout
 from dualarm.errors import ConfigError
 
 
@@ -199,18 +199,17 @@ class DMC:
             raise ConfigError(f"must be 'auto' or 'numpy', got {backend!r}", "backend")
         self.backend = "numba" if (backend == "auto" and HAVE_NUMBA) else "numpy"
         PN = P * ny
-        self._ref_shape = (P, ny)
-        self._buf = np.zeros(ny + 2 * nu + 2 * PN)
-        b = self._buf
-        o_f = ny + 2 * nu
-        # views into the kernel's buffer
-        self._v_e, self._v_u, self._v_du = b[:ny], b[ny : ny + nu], b[ny + nu : o_f]
-        self._v_free, self._v_err = b[o_f : o_f + PN], b[o_f + PN :]
+        self._ws = None
         if self.backend == "numba":
+            # one flat workspace holds the compiled kernel's constants and state
+            self._ws = dmc_workspace(a, self._K1, hv, self._alpha_pow, P)
+            lay = workspace_layout(N, ny, nu, P)
+            self._v_pred = self._ws[lay["pred"]]
+            self._v_e, self._v_u, self._v_du = self._ws[lay["e"]], self._ws[lay["u"]], self._ws[lay["du"]]
+            self._v_free, self._v_err = self._ws[lay["free"]], self._ws[lay["err"]]
+            self._buf_slice = slice(lay["e"].start, lay["size"].stop)
             # load (or compile) the kernel now, not in the first control sample
-            dmc_step_kernel(
-                np.zeros(N * ny), self._a_flat, self._K1, self._h_flat, self._alpha_pow, b.copy(), np.zeros(PN), np.zeros(ny)
-            )
+            dmc_ws_step(self._ws.copy(), np.zeros((P, ny)), np.zeros(ny))
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -226,9 +225,11 @@ class DMC:
         # predictions y(k+1|k) .. y(k+N|k) after the applied move, (N*ny,)
         self._pred = np.tile(y0v, self.N)
         self._u = u0v.copy()
-        if hasattr(self, "_buf"):
-            self._buf[:] = 0.0
+        if self._ws is not None:
+            self._ws[self._buf_slice] = 0.0
             self._v_u[:] = self._u
+            self._v_pred[:] = np.repeat(y0v, self.N)  # output-major rings
+            self._ws[5] = 0.0  # ring start
         self._free = self._pred[: self.P * self.ny].copy()
         self._err = np.zeros(self.P * self.ny)
         self._du = np.zeros(self.nu)
@@ -330,26 +331,26 @@ class DMC:
         ``y_measured`` is y(k), shape (ny,) or scalar; ``reference`` is
         y_r(k+1..k+P), shape (P, ny) or (P,) (a (ny,) set point is repeated).
         """
-        if self.backend == "numba":
-            return self._step_compiled(y_measured, reference)
+        ws = self._ws
+        if ws is not None:
+            # the compiled sample (see dualarm.control._kernels); float64 (P, ny)
+            # reference and (ny,) measurement go straight in, the rest is converted
+            try:
+                rc = dmc_ws_step(ws, reference, y_measured)
+            except TypeError:
+                rc = -1
+            if rc:
+                r = np.ascontiguousarray(self._reference(reference)).reshape(self.P, self.ny)
+                dmc_ws_step(ws, r, np.ascontiguousarray(self._measurement(y_measured)))
+            self.k += 1
+            u = self._v_u.copy()
+            return float(u[0]) if self._siso else u
         free = self._free_response(y_measured)
         self._free = free[: self.P * self.ny]
         self._err = self._soften(self._reference(reference), y_measured) - self._free
         du = self._K1 @ self._err
         self._apply(free, du)
         return self._out(self._u.copy(), self.nu)
-
-    def _step_compiled(self, y_measured, reference):
-        """The same sample as the NumPy path, in one compiled kernel (see :mod:`dualarm.control._kernels`)."""
-        r = reference
-        if not (type(r) is np.ndarray and r.shape == self._ref_shape and r.dtype == np.float64 and r.flags.c_contiguous):
-            r = np.ascontiguousarray(self._reference(reference))
-        y = self._measurement(y_measured)
-        # the command lives in the kernel's buffer between samples (reset puts u0 there)
-        dmc_step_kernel(self._pred, self._a_flat, self._K1, self._h_flat, self._alpha_pow, self._buf, r.reshape(-1), y)
-        self.k += 1
-        u = self._v_u.copy()
-        return float(u[0]) if self._siso else u
 
     def _soften(self, w: np.ndarray, y_measured) -> np.ndarray:
         """Reference softening (see ``alpha``): ``w(k+i) - alpha**i * (w(k) - y(k))``."""

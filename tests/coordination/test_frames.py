@@ -85,3 +85,18 @@ def test_exp_so3_matches_scipy():
     w[1] = [1e-10, 0, 0]
     np.testing.assert_allclose(exp_so3(w), Rotation.from_rotvec(w).as_matrix(), atol=1e-12)
     np.testing.assert_allclose(exp_so3(w[5]), Rotation.from_rotvec(w[5]).as_matrix(), atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [1e-9, 1e-7, 1e-4, 0.3, 2.0, np.pi - 1e-6])
+def test_rotation_angle_is_accurate_at_every_angle(angle):
+    """The angle between two orientations equals the rotation vector's norm, also far below arccos' resolution (~1.5e-8 rad)."""
+    from dualarm.coordination.frames import exp_so3, rotation_angle
+
+    rng = np.random.default_rng(3)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    R0 = exp_so3(rng.normal(size=3))
+    R1 = R0 @ exp_so3(angle * axis)
+    assert rotation_angle(R0, R1) == pytest.approx(angle, rel=1e-9, abs=2e-15)
+    stack = rotation_angle(np.stack([R0, R1]), np.stack([R1, R0]))
+    np.testing.assert_allclose(stack, angle, rtol=1e-9, atol=2e-15)

@@ -140,12 +140,18 @@ def log_so3(R) -> np.ndarray:
 
 
 def rotation_angle(R_a, R_b) -> np.ndarray:
-    """Angle (rad) of the rotation between orientations R_a and R_b (stacks allowed)."""
+    """Angle (rad) of the rotation between orientations R_a and R_b (stacks allowed).
+
+    atan2 of the rotation's sine (from its skew part) and cosine (from its
+    trace): accurate at every angle.  ``arccos`` of the trace alone resolves
+    small angles only to about 1.5e-8 rad (the spacing of doubles near 1).
+    """
     Ra = np.asarray(R_a, dtype=float)
     Rb = np.asarray(R_b, dtype=float)
     rel = np.swapaxes(Ra, -1, -2) @ Rb
     c = (np.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.arccos(np.clip(c, -1.0, 1.0))
+    w = np.stack([rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0], rel[..., 1, 0] - rel[..., 0, 1]], axis=-1)
+    return np.arctan2(0.5 * np.linalg.norm(w, axis=-1), c)
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ except ImportError:  # pragma: no cover - numba is a pinned dependency; this is 
         return wrap(args[0]) if args and callable(args[0]) and not isinstance(args[0], (list, str)) else wrap
 
 
-#: header slots of a DMC workspace: N, ny, nu, P, soften (0/1), ring start
+#: header slots of a DMC workspace: N, ny, nu, P, soften (0/1), ring start, h all ones (0/1)
 HEADER = 8
 
 
@@ -44,9 +44,11 @@ def workspace_layout(N: int, ny: int, nu: int, P: int) -> dict[str, slice]:
         ("pred", ny * N),
         ("h", ny * N),  # shifted correction vector h_{min(i+1, N-1)}, output-major
         ("a", ny * nu * N),  # step response: a[(o * nu + j) * N + i]
-        ("K1", nu * PN),  # first-move gain, row-major (nu, P*ny), time-major columns
-        ("alpha", PN),  # alpha**i, time-major; unused when soften = 0
-        ("e", ny),  # buf: e(k) | u(k) | du(k) | free y_P0 | err (time-major)
+        ("amask", ny * nu),  # 1 where the (o, j) step response is not identically zero
+        ("K1", nu * PN),  # first-move gain, output-major columns: K1[j, i*ny + o] at j*PN + o*P + i
+        ("kmask", nu * ny),  # 1 where the (j, o) block of K1 is not identically zero
+        ("alpha", PN),  # alpha**i, output-major; unused when soften = 0
+        ("e", ny),  # buf: e(k) | u(k) | du(k) | free y_P0 | err (output-major)
         ("u", nu),
         ("du", nu),
         ("free", PN),
@@ -61,26 +63,31 @@ def workspace_layout(N: int, ny: int, nu: int, P: int) -> dict[str, slice]:
 
 
 def dmc_workspace(a: np.ndarray, K1: np.ndarray, h: np.ndarray, alpha_pow: np.ndarray, P: int) -> np.ndarray:
-    """A workspace for :func:`dmc_ws_step`: model a (N, ny, nu), gain K1 (nu, P*ny), h (N, ny), alpha**i (P*ny,) or empty."""
+    """A workspace for :func:`dmc_ws_step`: model a (N, ny, nu), gain K1 (nu, P*ny), h (N, ny), alpha**i (P*ny,) or empty.
+
+    Blocks of the model and the gain that are exactly zero (decoupled axes)
+    are marked, and the kernel skips them.
+    """
     N, ny, nu = a.shape
     lay = workspace_layout(N, ny, nu, P)
     ws = np.zeros(lay["size"].stop)
-    ws[:6] = (N, ny, nu, P, 1.0 if alpha_pow.size else 0.0, 0.0)
-    hs = np.asarray(h, dtype=float)[np.minimum(np.arange(1, N + 1), N - 1)]
+    h = np.asarray(h, dtype=float)
+    ws[:7] = (N, ny, nu, P, 1.0 if alpha_pow.size else 0.0, 0.0, 1.0 if np.all(h == 1.0) else 0.0)
+    hs = h[np.minimum(np.arange(1, N + 1), N - 1)]
     ws[lay["h"]] = hs.T.reshape(-1)
     ws[lay["a"]] = np.transpose(a, (1, 2, 0)).reshape(-1)
-    ws[lay["K1"]] = np.asarray(K1, dtype=float).reshape(-1)
+    ws[lay["amask"]] = np.any(a != 0.0, axis=0).reshape(-1)
+    K1o = np.asarray(K1, dtype=float).reshape(nu, P, ny).transpose(0, 2, 1)  # (nu, ny, P)
+    ws[lay["K1"]] = K1o.reshape(-1)
+    ws[lay["kmask"]] = np.any(K1o != 0.0, axis=2).reshape(-1)
     if alpha_pow.size:
-        ws[lay["alpha"]] = alpha_pow
+        ws[lay["alpha"]] = np.asarray(alpha_pow, dtype=float).reshape(P, ny).T.reshape(-1)
     return ws
 
 
-def workspace_prediction(ws: np.ndarray) -> np.ndarray:
-    """The N-sample prediction of a workspace, time-major (N*ny,) as the NumPy path keeps it."""
-    N, ny, nu, P = (int(v) for v in ws[:4])
-    start = int(ws[5])
-    rings = ws[workspace_layout(N, ny, nu, P)["pred"]].reshape(ny, N)
-    return np.roll(rings, -start, axis=1).T.reshape(-1).copy()
+def time_major(v: np.ndarray, P: int, ny: int) -> np.ndarray:
+    """An output-major horizon vector of the workspace (o*P + i) as the time-major (i*ny + o) one."""
+    return np.ascontiguousarray(v.reshape(ny, P).T).reshape(-1)
 
 
 @njit("int64(float64[::1], float64[:, ::1], float64[::1])", cache=True, nogil=True, boundscheck=False)
@@ -90,7 +97,7 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     Returns 0, or -1 (nothing changed) when the shapes do not match the
     workspace.  On return the buffer part of ``ws`` holds the correction e,
     the new command u and move du, the corrected free response y_P0 and the
-    (softened) reference minus it.
+    (softened) reference minus it (both output-major).
 
     The prediction is a ring per output: the shift of eq. (10) only moves
     the ring's start, and correction and move are added in one pass.
@@ -101,14 +108,17 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     P = int(ws[3])
     soften = ws[4] != 0.0
     start = int(ws[5])
+    h_ones = ws[6] != 0.0
     PN = P * ny
     if y.shape[0] != ny or w_in.shape[0] != P or w_in.shape[1] != ny:
         return -1
     o_p = HEADER
     o_h = o_p + ny * N
     o_a = o_h + ny * N
-    o_k = o_a + ny * nu * N
-    o_al = o_k + nu * PN
+    o_am = o_a + ny * nu * N
+    o_k = o_am + ny * nu
+    o_km = o_k + nu * PN
+    o_al = o_km + nu * ny
     o_e = o_al + PN
     o_u = o_e + ny
     o_d = o_u + nu
@@ -116,8 +126,10 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     o_r = o_f + PN
     pred = ws[o_p:o_h]
     hs = ws[o_h:o_a]
-    A = ws[o_a:o_k]
-    K = ws[o_k:o_al]
+    A = ws[o_a:o_am]
+    amask = ws[o_am:o_k]
+    K = ws[o_k:o_km]
+    kmask = ws[o_km:o_al]
     al = ws[o_al:o_e]
     e = ws[o_e:o_u]
     u = ws[o_u:o_d]
@@ -133,39 +145,51 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
         pred[b + start] = pred[b + last_old]
     ws[5] = new
     # corrected free response over the prediction horizon, and the (softened) error
+    n1 = min(P, N - new)  # logical 0..n1-1 sit at physical new.., the rest from 0
     for o in range(ny):
         eo = e[o]
         b = o * N
         e0 = 0.0
         if soften:
             e0 = (2.0 * w_in[0, o] - w_in[1, o] if P > 1 else w_in[0, o]) - y[o]
-        n1 = min(P, N - new)  # logical 0..n1-1 sit at physical new.., the rest from 0
+        fo = fr[o * P : o * P + P]
+        eo_v = er[o * P : o * P + P]
+        ao = al[o * P : o * P + P]
+        ho = hs[b : b + P]
         for seg in range(2):
             i0 = 0 if seg == 0 else n1
-            i1 = n1 if seg == 0 else P
-            pv = pred[b + new : b + N] if seg == 0 else pred[b : b + N]
-            for t in range(i1 - i0):
-                i = i0 + t
-                f = pv[t] + hs[b + i] * eo
-                r = i * ny + o
-                fr[r] = f
-                er[r] = w_in[i, o] - al[r] * e0 - f
+            m = n1 if seg == 0 else P - n1
+            pv = pred[b + new : b + new + m] if seg == 0 else pred[b : b + m]
+            fv = fo[i0 : i0 + m]
+            ev = eo_v[i0 : i0 + m]
+            av = ao[i0 : i0 + m]
+            hv = ho[i0 : i0 + m]
+            for t in range(m):
+                f = pv[t] + (eo if h_ones else hv[t] * eo)
+                fv[t] = f
+                ev[t] = w_in[i0 + t, o] - av[t] * e0 - f
+    # the first move: du = K1 err over the blocks that are not zero
     for j in range(nu):
-        # four partial sums: the reduction is not bound by one add's latency
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        s3 = 0.0
-        row = j * PN
-        n4 = PN - PN % 4
-        for r in range(0, n4, 4):
-            s0 += K[row + r] * er[r]
-            s1 += K[row + r + 1] * er[r + 1]
-            s2 += K[row + r + 2] * er[r + 2]
-            s3 += K[row + r + 3] * er[r + 3]
-        for r in range(n4, PN):
-            s0 += K[row + r] * er[r]
-        s = (s0 + s1) + (s2 + s3)
+        s = 0.0
+        for o in range(ny):
+            if kmask[j * ny + o] == 0.0:
+                continue
+            kv = K[j * PN + o * P : j * PN + o * P + P]
+            ev = er[o * P : o * P + P]
+            # four partial sums: the reduction is not bound by one add's latency
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            n4 = P - P % 4
+            for t in range(0, n4, 4):
+                s0 += kv[t] * ev[t]
+                s1 += kv[t + 1] * ev[t + 1]
+                s2 += kv[t + 2] * ev[t + 2]
+                s3 += kv[t + 3] * ev[t + 3]
+            for t in range(n4, P):
+                s0 += kv[t] * ev[t]
+            s += (s0 + s1) + (s2 + s3)
         du[j] = s
         u[j] += s
     # correction and the applied move over the whole ring, in two contiguous
@@ -173,6 +197,12 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     for o in range(ny):
         eo = e[o]
         b = o * N
+        n_nz = 0
+        j_nz = 0
+        for j in range(nu):
+            if amask[o * nu + j] != 0.0:
+                n_nz += 1
+                j_nz = j
         for seg in range(2):
             lo = new if seg == 0 else 0
             hi = N if seg == 0 else new
@@ -180,7 +210,18 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
             n = hi - lo
             dst = pred[b + lo : b + hi]
             hv = hs[b + lg : b + lg + n]
-            if nu == 3:  # the usual Cartesian case: one fused pass
+            if n_nz == 1:  # decoupled axes: one input drives this output
+                d = du[j_nz]
+                ab = (o * nu + j_nz) * N + lg
+                av = A[ab : ab + n]
+                if h_ones:
+                    for t in range(n):
+                        dst[t] += eo + av[t] * d
+                else:
+                    for t in range(n):
+                        dst[t] += hv[t] * eo + av[t] * d
+                continue
+            if nu == 3 and n_nz == 3:  # the usual coupled Cartesian case: one fused pass
                 d0, d1, d2 = du[0], du[1], du[2]
                 ab = o * 3 * N + lg
                 a0 = A[ab : ab + n]
@@ -192,6 +233,8 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
             for t in range(n):
                 dst[t] += hv[t] * eo
             for j in range(nu):
+                if amask[o * nu + j] == 0.0:
+                    continue
                 d = du[j]
                 ab = (o * nu + j) * N + lg
                 av = A[ab : ab + n]

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualarm.control._kernels import HAVE_NUMBA, dmc_workspace, dmc_ws_step, workspace_layout
+from dualarm.control._kernels import HAVE_NUMBA, dmc_workspace, dmc_ws_step, time_major, workspace_layout
 from dualarm.errors import ConfigError
 
 
@@ -239,20 +239,23 @@ class DMC:
     @property
     def u(self):
         """The last absolute command u(k) (copy)."""
-        self._sync()
+        if self._ws is not None:
+            return self._out(self._v_u.copy(), self.nu)
         return self._out(self._u.copy(), self.nu)
 
     @property
     def last_move(self):
         """The last applied move du(k)."""
-        self._sync()
+        if self._ws is not None:
+            return self._out(self._v_du.copy() if self.k else self._du.copy(), self.nu)
         return self._out(self._du.copy(), self.nu)
 
     def _sync(self) -> None:
         """After compiled steps, expose the kernel's buffer as the NumPy path's state."""
         if self.backend == "numba" and self.k:
             self._u = self._v_u.copy()
-            self._free, self._err = self._v_free, self._v_err
+            P, ny = self.P, self.ny
+            self._free, self._err = time_major(self._v_free, P, ny), time_major(self._v_err, P, ny)
             self._du = self._v_du.copy()
             self._last_corr = self._v_e.copy()
 

@@ -738,15 +738,20 @@ class PyControlMPC:
 # ------------------------------------------------------------ the paper scenario
 def paper_scenario() -> dict:
     from dualarm import load_scenario, simulate
+    from dualarm.report.metrics import without_timing
     from dualarm.sim.cell import build_cell
     from dualarm.sim.closed_loop import make_controller, run_loop
     from dualarm.sim.identify import identify_step_response
 
     sc = load_scenario("paper")
     sim_s = sc.samples * sc.timing.period_s
+    simulate(sc, controllers=["dmc"])  # warm: numba's cached kernels loaded once
     t0 = time.perf_counter()
-    simulate(sc, controllers=["dmc"])
+    res_default = simulate(sc)
     wall = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res_python = simulate(sc, engine="python")
+    wall_py = time.perf_counter() - t0
     d = sc.dmc
     t0 = time.perf_counter()
     cell = build_cell(sc)
@@ -754,24 +759,49 @@ def paper_scenario() -> dict:
     a = identify_step_response(cell.slave_plant(), cell.q_slave_home, d.model_length, d.identification_step_mm * 1e-3, cell.T_w_task[:3, :3],
                                outputs="position", step_rad=math.radians(d.identification_step_deg))
     t2 = time.perf_counter()
-    ctrl = make_controller("dmc", cell, a)
-    t3 = time.perf_counter()
-    run = run_loop(cell, ctrl, "dmc", sc.seed, "position")
-    t4 = time.perf_counter()
-    st = np.asarray(run.step_time_s) * 1e6
-    loop = t4 - t3
+    loops = {}
+    for engine in ("python", "compiled"):
+        walls, runs = [], []
+        for _ in range(1 if engine == "python" else 5):
+            ctrl = make_controller("dmc", cell, a)
+            t3 = time.perf_counter()
+            runs.append(run_loop(cell, ctrl, "dmc", sc.seed, "position", engine=engine))
+            walls.append(time.perf_counter() - t3)
+        st = np.asarray(runs[-1].step_time_s) * 1e6
+        loop = float(np.median(walls))
+        loops[engine] = {
+            "repeats": len(walls),
+            "loop_wall_s": loop,
+            "loop_realtime": sim_s / loop,
+            "loop_per_sample_us": loop / st.size * 1e6,
+            "controller_in_loop": stats(st),
+            "controller_share_of_loop": float(st.sum() * 1e-6 / loop),
+            "run": runs[-1],
+        }
+    rp, rc = loops["python"].pop("run"), loops["compiled"].pop("run")
+    fields = ("reference", "actual", "predicted", "command", "q_slave", "q_master", "deviation_estimate", "orientation_error_rad")
+    max_diff = max(float(np.nanmax(np.abs(getattr(rp, f) - getattr(rc, f)))) for f in fields)
+
+    def rel_diff(x, y):
+        if isinstance(x, dict):
+            return max([rel_diff(x[k], y[k]) for k in x] or [0.0])
+        if isinstance(x, float):
+            return abs(x - y) / max(abs(y), 1e-12)
+        return 0.0
+
+    metrics_diff = rel_diff(without_timing(res_default.metrics), without_timing(res_python.metrics))
     return {
         "simulated_s": sim_s,
+        "controllers": list(sc.run.controllers),
         "end_to_end_wall_s": wall,
         "end_to_end_realtime": sim_s / wall,
+        "end_to_end_python_wall_s": wall_py,
         "build_cell_s": t1 - t0,
         "identify_s": t2 - t1,
-        "make_controller_s": t3 - t2,
-        "loop_wall_s": loop,
-        "loop_realtime": sim_s / loop,
-        "loop_per_sample_us": loop / st.size * 1e6,
-        "controller_in_loop": stats(st),
-        "controller_share_of_loop": float(st.sum() * 1e-6 / loop),
+        "engines": loops,
+        "speedup_compiled": loops["python"]["loop_wall_s"] / loops["compiled"]["loop_wall_s"],
+        "max_abs_diff_runs": max_diff,
+        "max_rel_diff_metrics": metrics_diff,
     }
 
 
@@ -949,15 +979,24 @@ def equivalence_lines(eq, runs) -> list[str]:
 
 
 def paper_lines(p) -> list[str]:
-    c = p["controller_in_loop"]
-    return [
-        f"Paper scenario (two Puma 560, IK every sample, DMC, {p['simulated_s']:.1f} s simulated):",
-        f"  simulate() end to end: {p['end_to_end_wall_s']:.2f} s wall = {p['end_to_end_realtime']:.2f} simulated s per wall s",
-        f"  loop alone (run_loop): {p['loop_wall_s']:.2f} s = {p['loop_realtime']:.2f}x real time, {p['loop_per_sample_us']:.0f} us per sample; "
-        f"set-up: build_cell {p['build_cell_s']:.2f} s, identify {p['identify_s']:.2f} s",
-        f"  DMC.step inside the loop: median {c['median_us']:.1f} us, p99 {c['p99_us']:.1f} us, max {c['max_us']:.1f} us "
-        f"({100 * p['controller_share_of_loop']:.1f} % of the loop)",
+    py, cp = p["engines"]["python"], p["engines"]["compiled"]
+    out = [
+        f"Paper scenario (two Puma 560, IK every sample, {p['simulated_s']:.1f} s simulated = 2000 samples):",
+        f"  simulate() end to end ({' + '.join(p['controllers'])}, incl. building the cell, identification, PID tuning, metrics): "
+        f"{p['end_to_end_wall_s']:.3f} s wall = {p['end_to_end_realtime']:.1f} simulated s per wall s "
+        f"(Python loop: {p['end_to_end_python_wall_s']:.2f} s)",
+        f"  set-up: build_cell {p['build_cell_s']:.3f} s, identify {p['identify_s']:.3f} s",
     ]
+    for name, e in (("Python loop", py), ("compiled loop", cp)):
+        c = e["controller_in_loop"]
+        out.append(
+            f"  {name:14s} DMC: {1e3 * e['loop_wall_s']:.1f} ms (median of {e['repeats']}) = {e['loop_realtime']:.1f}x real time, "
+            f"{e['loop_per_sample_us']:.1f} us a sample; DMC step inside: median {c['median_us']:.2f} us, p99 {c['p99_us']:.2f}, "
+            f"max {c['max_us']:.1f} ({100 * e['controller_share_of_loop']:.0f} % of the loop)"
+        )
+    out.append(f"  compiled / Python: {p['speedup_compiled']:.0f}x faster; results: largest |difference| of the recorded arrays "
+               f"{p['max_abs_diff_runs']:.1e} (m, rad), of the metrics {p['max_rel_diff_metrics']:.1e} relative")
+    return out
 
 
 def versions() -> dict:
@@ -1072,8 +1111,9 @@ def notes(meta, rows, eq, missing, paper) -> list[str]:
                "one run, and treat single max values as noisy (the garbage collector and the scheduler are not switched off).")
     if paper:
         out.append("- Paper scenario: the loop alone excludes building the cell (IK of the master plan) and the step-response "
-                   "identification; `simulate` also computes the metrics. The controller is a small part of the loop: the rest "
-                   "is forward kinematics, IK of the slave every sample, the sensor and the estimator.")
+                   "identification; `simulate` also computes the metrics. The compiled loop (`engine=\"compiled\"`, the default for "
+                   "DMC and PID) runs kinematics, IK, servos, sensor, estimator and controller in one numba function; the Python "
+                   "loop is the reference it is checked against.")
     for nm, libs in missing.items():
         out.append(f"- {nm} left out: {libs} not importable here.")
     return out

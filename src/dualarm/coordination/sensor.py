@@ -89,6 +89,34 @@ class LaserSensor:
         self.dropped = 0
         self.out_of_range = 0
 
+    def _draw(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The random numbers of one acquisition: position noise (m), orientation noise (rad), dropout.
+
+        All three are drawn every time, so the noise sequence does not depend
+        on which samples drop out.
+        """
+        cfg = self.config
+        noise = self._rng.normal(0.0, 1.0, 3) * cfg.noise_std_m
+        rot_noise = self._rng.normal(0.0, 1.0, 3) * cfg.orientation_noise_std_rad
+        drop = self._rng.random() < cfg.dropout_probability
+        return noise, rot_noise, drop
+
+    def draws(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The random numbers of the next ``n`` acquisitions, as :meth:`acquire` would draw them.
+
+        Returns position noise (n, 3) m, orientation noise (n, 3) rad and
+        dropouts (n,) bool; for a sensor without noise or dropouts, zeros
+        and False without touching the generator (its draws would not
+        matter).  The compiled closed loop takes its randomness from here.
+        """
+        cfg = self.config
+        if cfg.noise_std_m == 0 and cfg.orientation_noise_std_rad == 0 and cfg.dropout_probability == 0:
+            return np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=bool)
+        noise, rot, drop = np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=bool)
+        for i in range(n):
+            noise[i], rot[i], drop[i] = self._draw()
+        return noise, rot, drop
+
     def acquire(self, k: int, T_w_sensor, p_w_target, R_w_target=None) -> None:
         """At sample ``k``, look at the target (master end) from the sensor pose, both in the world.
 
@@ -101,11 +129,7 @@ class LaserSensor:
         rel = T[:3, :3].T @ (np.asarray(p_w_target) - T[:3, 3])
         self.acquired += 1
         cfg = self.config
-        # draw both random numbers every time so the noise sequence does not
-        # depend on which samples drop out
-        noise = self._rng.normal(0.0, 1.0, 3) * cfg.noise_std_m
-        rot_noise = self._rng.normal(0.0, 1.0, 3) * cfg.orientation_noise_std_rad
-        drop = self._rng.random() < cfg.dropout_probability
+        noise, rot_noise, drop = self._draw()
         if np.linalg.norm(rel) > cfg.max_range_m:
             self.out_of_range += 1
             return

@@ -9,6 +9,8 @@ and the joint integrates with the clipped value (trapezoidal position update).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.linalg import expm
 
@@ -20,6 +22,15 @@ def servo_discretisation(wn_rad_s: float, zeta: float, period_s: float) -> tuple
 
     State [q (rad), q' (rad/s)]; x(k+1) = Phi x(k) + Gamma q_cmd(k).
     """
+    phi, gam = _discretisation(float(wn_rad_s), float(zeta), float(period_s))
+    return phi.copy(), gam.copy()
+
+
+@lru_cache(maxsize=64)
+def _discretisation(wn_rad_s: float, zeta: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    # cached: every cell builds servos for both arms, six joints each, with the same
+    # numbers, and expm's LAPACK call can take milliseconds on a loaded machine
+    # with threaded BLAS
     A = np.array([[0.0, 1.0], [-(wn_rad_s**2), -2.0 * zeta * wn_rad_s]])
     B = np.array([0.0, wn_rad_s**2])
     aug = np.zeros((3, 3))

@@ -101,27 +101,56 @@ class Cell:
         return out
 
 
-def _ik_path(arm: Arm, poses: np.ndarray, q0, period_s: float, who: str, check_upto: int) -> np.ndarray:
-    """IK along a pose path from seed q0 (the reach check): raises a ConfigError naming the first bad sample."""
+def _unreachable(who: str, k: int, period_s: float, T) -> ConfigError:
+    return ConfigError(
+        f"{who} cannot reach sample {k} (t={k * period_s:.3f} s) at {np.round(np.asarray(T)[:3, 3], 4).tolist()} m "
+        "within its joint limits",
+        "path",
+    )
+
+
+def _singular(who: str, k: int, period_s: float, w: float) -> ConfigError:
+    return ConfigError(
+        f"{who} is near a singularity at sample {k} (t={k * period_s:.3f} s): manipulability {w:.2e} "
+        f"< {MIN_MANIPULABILITY:g}",
+        "path",
+    )
+
+
+def _ik_path(arm: Arm, poses: np.ndarray, q0, period_s: float, who: str, check_upto: int, compiled: bool = True) -> np.ndarray:
+    """IK along a pose path from seed q0 (the reach check): raises a ConfigError naming the first bad sample.
+
+    ``compiled`` runs the whole path in one numba function
+    (:func:`dualarm.sim._fast_loop.ik_path_kernel`, the same LM iterations);
+    False (or no numba) calls :meth:`Arm.ik` sample by sample, the reference.
+    """
+    if compiled:
+        try:
+            from dualarm.robot._kin_kernels import kin_table
+            from dualarm.sim._fast_loop import ik_path_kernel
+        except ImportError:  # pragma: no cover - numba is pinned
+            compiled = False
+    if compiled:
+        consts, jtype, qlim = kin_table(arm, exact=True)
+        poses_c = np.ascontiguousarray(poses, dtype=float)
+        out = np.empty((len(poses_c), arm.n))
+        status, k, w = ik_path_kernel(consts, jtype, qlim, poses_c, np.asarray(q0, dtype=float).copy(), check_upto, MIN_MANIPULABILITY, out)
+        if status == 1:
+            raise _unreachable(who, k, period_s, poses_c[k])
+        if status == 2:
+            raise _singular(who, k, period_s, w)
+        return out
     q = np.asarray(q0, dtype=float)
     out = np.empty((len(poses), arm.n))
     for k, T in enumerate(poses):
         try:
             q = arm.ik(T, q)
         except UnreachableTarget:
-            raise ConfigError(
-                f"{who} cannot reach sample {k} (t={k * period_s:.3f} s) at {np.round(T[:3, 3], 4).tolist()} m "
-                "within its joint limits",
-                "path",
-            ) from None
+            raise _unreachable(who, k, period_s, T) from None
         if k <= check_upto:
             w = arm.manipulability(q)
             if w < MIN_MANIPULABILITY:
-                raise ConfigError(
-                    f"{who} is near a singularity at sample {k} (t={k * period_s:.3f} s): manipulability {w:.2e} "
-                    f"< {MIN_MANIPULABILITY:g}",
-                    "path",
-                )
+                raise _singular(who, k, period_s, w)
         out[k] = q
     return out
 

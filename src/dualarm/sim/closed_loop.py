@@ -23,6 +23,7 @@ import math
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from dualarm.control import DMC, PID, QDMC, tune_pid
 from dualarm.coordination.estimator import MasterEndEstimator
@@ -104,8 +105,34 @@ def joint_move_matrix(cell: Cell, q, ny: int) -> np.ndarray:
     return np.linalg.solve(J, B)
 
 
-def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "position") -> ControllerRun:
-    """Run one closed loop over the scenario's samples with ``controller``."""
+#: closed-loop engines: "auto" compiles when the controller allows it (see dualarm.sim._fast_loop)
+ENGINES = ("auto", "compiled", "python")
+
+
+def _engine(engine: str, controller) -> str:
+    if engine not in ENGINES:
+        raise ConfigError(f"must be one of {', '.join(ENGINES)}, got {engine!r}", "engine")
+    if engine == "python":
+        return "python"
+    try:
+        from dualarm.sim import _fast_loop
+    except ImportError:  # pragma: no cover - numba is pinned; the Python loop is the safety net
+        _fast_loop = None
+    ok = _fast_loop is not None and _fast_loop.supports(controller)
+    if engine == "compiled" and not ok:
+        raise ConfigError(f"the compiled loop cannot run {type(controller).__name__} (DMC and PID only)", "engine")
+    return "compiled" if ok else "python"
+
+
+def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "position", engine: str = "auto") -> ControllerRun:
+    """Run one closed loop over the scenario's samples with ``controller``.
+
+    ``engine``: "python" runs the loop below, sample by sample in Python (the
+    reference); "compiled" runs the same arithmetic in one numba function
+    (:mod:`dualarm.sim._fast_loop`, DMC and PID; the tests hold the two
+    equal to 1e-9); "auto" (default) compiles whenever the controller allows.
+    """
+    use = _engine(engine, controller)
     K, T = cell.samples, cell.period_s
     P = cell.scenario.dmc.P
     pose = outputs == "pose"
@@ -159,7 +186,18 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     if has_pred:
         predicted[0] = y0
 
-    for k in range(n):
+    if use == "compiled":
+        from dualarm.sim._fast_loop import run_compiled
+
+        arrays = {
+            "reference": reference, "actual": actual, "predicted": predicted, "command": command,
+            "master_actual": master_actual, "deviation": deviation, "R_actual": R_actual, "R_desired": R_desired,
+            "q_m": q_m, "q_s": q_s, "q_s_cmd": q_s_cmd, "step_time": step_time, "snap_every": SNAPSHOT_EVERY,
+        }
+        est = (sn.compensate_latency, sn.deviation_filter_hz or None, sn.deviation_filter_order)
+        sensor_stats = run_compiled(cell, controller, seed, outputs, y0, sensor, est, arrays)
+        snapshots = arrays["snapshots"]
+    for k in range(n if use == "python" else 0):
         T_st = slave.tool_pose()
         T_me = master.tool_pose()
         T_me[:3, 3] += dist[k]  # what the plan does not know (vibration, drift)
@@ -208,6 +246,13 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         slave.command_joints(q_s_cmd[k])
         master.command_joints(q_ff[k])
 
+    if use == "python":
+        sensor_stats = {
+            "acquired": sensor.acquired,
+            "dropped": sensor.dropped,
+            "out_of_range": sensor.out_of_range,
+            "estimator_updates": estimator.updates,
+        }
     extra = {}
     if isinstance(controller, QDMC):
         extra = {"qp_solves": controller.solves, "qp_fallbacks": controller.fallbacks}
@@ -226,12 +271,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         q_slave=q_s,
         step_time_s=step_time,
         prediction_snapshots=snapshots,
-        sensor_stats={
-            "acquired": sensor.acquired,
-            "dropped": sensor.dropped,
-            "out_of_range": sensor.out_of_range,
-            "estimator_updates": estimator.updates,
-        },
+        sensor_stats=sensor_stats,
         outputs=outputs,
         orientation_error_rad=rotation_angle(R_actual, R_desired),
         command_full=command,
@@ -240,13 +280,21 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     )
 
 
-def simulate(scenario, controllers: list[str] | None = None) -> SimResult:
+def simulate(scenario, controllers: list[str] | None = None, engine: str = "auto") -> SimResult:
     """Run the scenario: identify the slave's step response, then one closed loop per controller.
 
     ``controllers`` overrides ``scenario.run.controllers`` (names: dmc, qdmc,
-    pid, each optionally ``:position`` or ``:pose``).  Returns a
+    pid, each optionally ``:position`` or ``:pose``); ``engine`` picks the
+    closed loop's implementation (see :func:`run_loop`).  Returns a
     :class:`SimResult` whose ``metrics`` is the dict written to metrics.json.
     """
+    # every matrix here is small: BLAS threads only add latency (on a busy
+    # 2-core machine one LAPACK call took milliseconds instead of microseconds)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _simulate(scenario, controllers, engine)
+
+
+def _simulate(scenario, controllers, engine) -> SimResult:
     from dualarm.report.metrics import compute_metrics
 
     names = list(controllers) if controllers is not None else list(scenario.run.controllers)
@@ -270,7 +318,7 @@ def simulate(scenario, controllers: list[str] | None = None) -> SimResult:
     for nm in names:
         a = models[outs[nm]]
         ctrl = make_controller(nm, cell, a)
-        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed, outs[nm])
+        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed, outs[nm], engine=engine)
     result = SimResult(
         scenario=scenario,
         runs=runs,

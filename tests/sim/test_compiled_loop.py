@@ -1,0 +1,206 @@
+"""The compiled closed loop against the Python loop it replicates: every recorded array and the metrics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from dualarm import load_scenario, simulate
+from dualarm.coordination.frames import exp_so3, log_so3
+from dualarm.coordination.sensor import LaserSensor, SensorConfig
+from dualarm.errors import ConfigError, UnreachableTarget
+from dualarm.report.metrics import without_timing
+from dualarm.robot import JointServo
+from dualarm.sim import _fast_loop as fl
+from dualarm.sim.cell import build_cell
+from dualarm.sim.closed_loop import make_controller, run_loop
+from dualarm.sim.identify import identify_step_response
+
+ARRAYS = (
+    "reference", "actual", "predicted", "command", "command_full", "master_actual", "deviation_estimate",
+    "q_master", "q_slave", "q_slave_command", "orientation_error_rad",
+)
+
+
+def _short(name: str, samples: int, **sections):
+    sc = load_scenario(name)
+    upd = {"timing": sc.timing.model_copy(update={"samples": samples})} if samples else {}
+    for sec, vals in sections.items():
+        upd[sec] = getattr(sc, sec).model_copy(update=vals)
+    return sc.model_copy(update=upd)
+
+
+def _same_runs(a, b, atol=1e-9):
+    for nm in a.runs:
+        ra, rb = a.runs[nm], b.runs[nm]
+        for f in ARRAYS:
+            np.testing.assert_allclose(getattr(ra, f), getattr(rb, f), atol=atol, rtol=0, err_msg=f"{nm}.{f}")
+        assert ra.sensor_stats == rb.sensor_stats
+        assert set(ra.prediction_snapshots) == set(rb.prediction_snapshots)
+        for k in ra.prediction_snapshots:
+            np.testing.assert_allclose(ra.prediction_snapshots[k], rb.prediction_snapshots[k], atol=atol, rtol=0)
+        assert np.all(ra.step_time_s > 0) and np.all(rb.step_time_s > 0)
+
+
+def _same_metrics(a, b, path="metrics"):
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            _same_metrics(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), path
+    else:
+        assert a == b, path
+
+
+CASES = {
+    # the paper's experiment, both controllers
+    "paper": ("paper", 600, ["dmc", "pid"], {}),
+    # noise, latency, the order-2 tracker, a vibrating master, 6D pose outputs
+    "seam-line": ("seam-line", None, ["dmc:pose", "dmc:position"], {"path": {"start_mm": [0.0, -5.0, 0.0], "end_mm": [0.0, 5.0, 0.0]}}),
+    # dropouts, a slower sensor, the order-1 tracker, naive latency handling
+    "lossy": (
+        "paper",
+        400,
+        ["dmc"],
+        {"sensor": {"rate_hz": 500.0, "latency_ms": 6.0, "dropout_probability": 0.2, "noise_std_mm": 0.05,
+                    "deviation_filter_hz": 15.0, "deviation_filter_order": 1, "compensate_latency": False}},
+    ),
+    # a torch whose orientation swings: pose DMC and orientation noise
+    "orientation": ("paper-orientation", 700, ["dmc:pose", "pid"], {"sensor": {"orientation_noise_std_deg": 0.02}}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_compiled_loop_equals_the_python_loop(case):
+    name, samples, ctrls, sections = CASES[case]
+    sc = _short(name, samples, **sections)
+    py = simulate(sc, ctrls, engine="python")
+    cp = simulate(sc, ctrls, engine="compiled")
+    _same_runs(cp, py)
+    _same_metrics(without_timing(cp.metrics), without_timing(py.metrics))
+
+
+def test_custom_dh_scenario_file_equals_the_python_loop():
+    from pathlib import Path
+
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "custom-dh-slave.toml")
+    sc = sc.model_copy(update={"timing": sc.timing.model_copy(update={"samples": 300})})
+    _same_runs(simulate(sc, ["dmc"], engine="compiled"), simulate(sc, ["dmc"], engine="python"))
+
+
+def test_unreachable_command_fails_alike_in_both_engines():
+    """A controller that commands the torch out of reach: the same UnreachableTarget, at the same sample."""
+    sc = _short("paper", 200, dmc={"R": 1e-4, "alpha": 0.0}, servo={"max_acceleration_rad_s2": 5.0})
+    errs = []
+    for engine in ("python", "compiled"):
+        with pytest.raises(UnreachableTarget) as ei:
+            simulate(sc, ["dmc"], engine=engine)
+        errs.append(str(ei.value))
+    assert errs[0] == errs[1]
+    assert "at sample" in errs[0]
+
+
+def test_engine_choice_is_checked():
+    sc = _short("paper-limited", 50)
+    cell = build_cell(sc)
+    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+    qdmc = make_controller("qdmc", cell, a)
+    with pytest.raises(ConfigError, match="engine"):
+        run_loop(cell, qdmc, "qdmc", 0, engine="compiled")
+    with pytest.raises(ConfigError, match="engine"):
+        run_loop(cell, make_controller("dmc", cell, a), "dmc", 0, engine="fast")
+    # auto falls back to the Python loop for QDMC and compiles DMC
+    assert not fl.supports(qdmc) and fl.supports(make_controller("dmc", cell, a))
+
+
+def test_sensor_draws_are_the_acquisitions_random_numbers():
+    cfg = SensorConfig(noise_std_m=1e-4, dropout_probability=0.3, orientation_noise_std_rad=1e-3)
+    a, b = LaserSensor(cfg, 1e-3, seed=5), LaserSensor(cfg, 1e-3, seed=5)
+    noise, rot, drop = b.draws(200)
+    T = np.eye(4)
+    delivered = 0
+    for k in range(200):
+        a.acquire(k, T, np.array([0.0, 0.0, 0.1]), np.eye(3))
+        m = a.poll(k)
+        assert (m is None) == bool(drop[k])
+        if m is not None:
+            delivered += 1
+            np.testing.assert_array_equal(m.position_m, np.array([0.0, 0.0, 0.1]) + noise[k])
+            np.testing.assert_allclose(m.rotation, exp_so3(rot[k]), atol=1e-15)
+    assert a.dropped == int(drop.sum()) and 100 < delivered < 180
+    ideal = LaserSensor(SensorConfig(), 1e-3).draws(3)
+    assert not ideal[0].any() and not ideal[1].any() and not ideal[2].any()
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-5, 0.7, 2.5, math.pi - 2e-3, math.pi - 1e-4, math.pi - 1e-9])
+def test_compiled_rotation_vector_round_trip(angle):
+    rng = np.random.default_rng(int(angle * 1e6) % 1000)
+    for _ in range(5):
+        ax = rng.normal(size=3)
+        w = angle * ax / np.linalg.norm(ax)
+        R = np.empty((3, 3))
+        fl.exp_so3_into(w[0], w[1], w[2], R)
+        np.testing.assert_allclose(R, exp_so3(w), atol=1e-15)
+        out = np.empty(3)
+        fl.log_so3_into(R, out)
+        ref = log_so3(R) if angle < math.pi - 1e-3 else Rotation.from_matrix(R).as_rotvec()
+        if angle > math.pi - 1e-6:  # +-w are the same rotation there; compare as rotations
+            np.testing.assert_allclose(exp_so3(out), R, atol=1e-12)
+            assert np.linalg.norm(out) == pytest.approx(angle, abs=1e-9)
+        else:
+            np.testing.assert_allclose(out, ref, atol=1e-12)
+
+
+def test_compiled_servo_step_equals_joint_servo_with_limits_active():
+    rng = np.random.default_rng(4)
+    sv = JointServo(6, 8.0, 0.7, 1e-3, max_velocity_rad_s=1.0, max_acceleration_rad_s2=20.0)
+    q0 = rng.normal(size=6)
+    sv.reset(q0)
+    q, qd = q0.copy(), np.zeros(6)
+    limited = 0
+    for k in range(300):
+        cmd = q0 + (0.5 if k < 150 else -0.5) * np.sin(np.arange(6) + 1.0)
+        sv.step(cmd)
+        limited += int(sv.limited.any())
+        fl.servo_step(q, qd, cmd, sv._phi, sv._gam, sv.max_velocity, sv.max_acceleration, 1e-3)
+        np.testing.assert_array_equal(q, sv.q)
+        np.testing.assert_array_equal(qd, sv.qd)
+    assert limited > 20  # the limits were really exercised
+
+
+def test_compiled_loop_reports_controller_step_times():
+    sc = _short("paper", 400)
+    r = simulate(sc, ["dmc"], engine="compiled").runs["dmc"]
+    assert r.step_time_s.shape == (400,)
+    assert np.all(r.step_time_s > 0) and np.median(r.step_time_s) < 1e-3
+
+
+@pytest.mark.parametrize("preset", ["paper", "seam-circle"])
+def test_compiled_ik_path_equals_arm_ik_sample_by_sample(preset):
+    from dualarm.sim.cell import _ik_path
+
+    sc = _short(preset, 300) if preset == "paper" else load_scenario(preset)
+    cell = build_cell(sc)
+    poses = cell.master_plan[:301]
+    q0 = cell.q_master_plan[0]
+    fast = _ik_path(cell.master, poses, q0, cell.period_s, "master", 300, compiled=True)
+    ref = _ik_path(cell.master, poses, q0, cell.period_s, "master", 300, compiled=False)
+    np.testing.assert_allclose(fast, ref, atol=1e-12, rtol=0)
+
+
+def test_compiled_ik_path_names_the_failing_sample_as_the_reference_does():
+    from dualarm.sim.cell import _ik_path
+
+    cell = build_cell(_short("paper", 100))
+    poses = cell.master_plan[:40].copy()
+    poses[25:, 0, 3] += 5.0  # 5 m away from sample 25 on
+    msgs = []
+    for compiled in (True, False):
+        with pytest.raises(ConfigError) as ei:
+            _ik_path(cell.master, poses, cell.q_master_plan[0], cell.period_s, "master", 40, compiled=compiled)
+        msgs.append(str(ei.value))
+    assert msgs[0] == msgs[1] and "sample 25" in msgs[0]

@@ -50,6 +50,12 @@ def _parser() -> argparse.ArgumentParser:
             "dmc, qdmc or pid, optionally with :position or :pose (e.g. qdmc:pose)"
         ),
     )
+    r.add_argument(
+        "--engine",
+        choices=("auto", "compiled", "python"),
+        default="auto",
+        help="closed-loop implementation: compiled (numba, DMC and PID), python (the reference), auto (compiled where possible)",
+    )
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     r.add_argument("--quiet", action="store_true", help="print only the output directory")
     sub.add_parser("presets", help="list the shipped scenario presets", description="List the scenario presets shipped with dualarm.")
@@ -112,7 +118,7 @@ def _cmd_run(args) -> int:
 
     sc = load_scenario(args.scenario)
     try:
-        result = simulate(sc, controllers=args.controller)
+        result = simulate(sc, controllers=args.controller, engine=args.engine)
     except ConfigError as exc:
         raise _named(exc, args.scenario) from None
     _write_outputs(result, args.out, figures=not args.no_figures)

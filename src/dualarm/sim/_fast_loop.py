@@ -24,7 +24,9 @@ around the controller's part of the sample.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 from llvmlite import binding as llvm_binding
@@ -35,6 +37,31 @@ from numba.extending import intrinsic
 
 from dualarm.control._kernels import HEADER, dmc_ws_step, time_major, workspace_layout
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into, jacob0_into
+
+def _drop_stale_cache() -> None:
+    """Delete this module's numba cache when a kernel it calls has changed.
+
+    numba keys a cached function on its own file only, so an edit of
+    ``control/_kernels.py`` or ``robot/_kin_kernels.py`` would leave the
+    compiled loop running the old copies; a stamp of their sources catches it.
+    """
+    here = Path(__file__).resolve()
+    deps = (here.parents[1] / "control" / "_kernels.py", here.parents[1] / "robot" / "_kin_kernels.py")
+    try:
+        digest = hashlib.sha256(b"".join(p.read_bytes() for p in deps)).hexdigest()
+        cache = here.parent / "__pycache__"
+        stamp = cache / "_fast_loop.deps"
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for f in cache.glob("_fast_loop.*.nb[ic]"):
+            f.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:  # pragma: no cover - a read-only install: numba caches elsewhere
+        pass
+
+
+_drop_stale_cache()
 
 # the monotonic clock for step times, called from compiled code by name (a ctypes
 # pointer would stop numba from caching the kernel): the symbol is registered

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import lru_cache
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -59,8 +60,8 @@ def make_controller(name: str, cell: Cell, a: np.ndarray):
         return QDMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha, **qdmc_limits(cell, ny))
     p = sc.pid
     if p.tune:
-        g = tune_pid(np.ascontiguousarray(a[:, 0, 0]), cell.period_s)
-        kp, ki, kd, tf = g.kp, g.ki, g.kd, g.derivative_filter_s
+        a00 = np.ascontiguousarray(a[:, 0, 0], dtype=float)
+        kp, ki, kd, tf = _tuned(a00.tobytes(), cell.period_s)
     else:
         kp, ki, kd, tf = p.kp, p.ki, p.kd, None
     du = np.full(ny, p.max_speed_m_s * cell.period_s)
@@ -68,6 +69,17 @@ def make_controller(name: str, cell: Cell, a: np.ndarray):
         # the rotational loops: the same gains (the servo response is the same), rate limit 1 rad/s
         du[3:] = cell.period_s
     return PID(kp, ki, kd, cell.period_s, n_axes=ny, derivative_filter_s=tf, du_max=du)
+
+
+@lru_cache(maxsize=32)
+def _tuned(step_response_bytes: bytes, period_s: float) -> tuple[float, float, float, float]:
+    """PID gains tuned for one axis's step response (see tune_pid), remembered per model.
+
+    Tuning costs about a second (hundreds of closed-loop evaluations); runs of
+    the same cell (a study varying the sensor, the DMC weights, ...) reuse it.
+    """
+    g = tune_pid(np.frombuffer(step_response_bytes, dtype=float).copy(), period_s)
+    return g.kp, g.ki, g.kd, g.derivative_filter_s
 
 
 def qdmc_limits(cell: Cell, ny: int) -> dict:

@@ -12,17 +12,48 @@ program over the whole control horizon (moves k .. k+M-1)::
 with one slack per output shared over the horizon, so the problem is always
 feasible when the move and command limits are.
 
-Solver: daqp, a dense dual active-set solver.  The problem is small and dense
-(M*nu = 150 variables for the paper) and its Hessian and constraint matrix
-never change, which is exactly the case dual active-set methods are made for;
-the workspace (``daqp.Model``) is set up once and each sample only updates
-the linear term and the bounds (and the constraint matrix when the joint map
-G changes), warm-started from the previous sample's active set.  Measured
-here on the benchmark problem (3 axes, P = M = 50, move and box limits;
-bench/RESULTS.md, one run): re-solving from scratch with ``daqp.solve``
-470 us a step (median; p99 6.7 ms), the persistent workspace 192 us (p99
-411 us), OSQP with warm start 756 us, cvxpy + OSQP 6 ms; almost all of
-QDMC.step (187 us) is daqp's own work.
+Solvers (``solver=``).  Both are dense dual active-set methods, warm-started
+from the previous sample's active set: the problem is small and dense
+(M*nu = 150 variables for the paper), its Hessian never changes and its
+constraint matrix only with G, which is the case such methods are made for.
+
+* ``"dual"``: :mod:`dualarm.control._qp`, compiled with numba.  Without a
+  move matrix the problem splits into one QP per independent block of
+  inputs and outputs (the connected components of the step response's
+  coupling; the weights are diagonal and every limit acts on one input or
+  one output, a soft limit's slack on one output): the benchmark's three
+  axes are three QPs of 50 variables and 100 rows instead of one of 150 and
+  300.  Per block, the constant parts (H^-1, the rows' Gram matrix, the
+  cumulative-sum rows of the box as chained sparse rows) are computed once;
+  the working set and its factorisation carry over between samples.  The
+  whole sample (correction, free response, the QPs, the prediction update)
+  is one compiled call.  Soft output limits and cross-coupled models are
+  covered (a coupled model is one block).
+* ``"daqp"``: daqp's persistent workspace (``daqp.Model``), set up once,
+  each sample updating the linear term and the bounds (and the constraint
+  matrix when G changes).  Used for a move matrix G, which
+  :meth:`update_move_matrix` changes every sample: the dual solver's
+  precomputed Gram matrix would have to be rebuilt each time.
+* ``"auto"`` (default): ``"dual"`` unless there is a move matrix (or numba
+  is missing), else ``"daqp"``.
+
+Measured on the benchmark problem (bench/run.py's: 3 axes, servo + 2-sample
+delay, N = 300, P = M = 50, Q = 1, R = 0.01, |du| <= 0.01, |u| <= 1.2, 2000
+closed-loop samples, time.perf_counter_ns around QDMC.step; both solvers in
+one process run, this 2-core machine): ``"dual"`` 13.4 us median, p99 42.7
+us, max 530 us (the cold first sample; 64.5 us after it); ``"daqp"`` 179 us
+median, p99 351 us (max 13.9 ms, 2.8 ms after the first sample: the
+scheduler).  The two closed loops agree to 4.9e-11 in every move (first
+move 4.8e-13).  The p99 comes from the start-up, where the y and z axes
+hold the move limit over most of the horizon (about 45 active rows each)
+and a sample takes 5-25 solver iterations (all blocks); after it no limit
+is active and a sample is the unconstrained move plus the check of the 300
+rows.  The dual solver's primal tolerance is 1e-10 on rows of unit H^-1
+norm, daqp's default 1e-6: on the benchmark this changes nothing, with
+soft output limits daqp's looser tolerance moves its answer by up to ~1e-3
+(see :mod:`dualarm.control._qp`).
+Earlier figures (bench/RESULTS.md, one run): ``daqp.solve`` from scratch
+470 us (p99 6.7 ms), OSQP with warm start 756 us, cvxpy + OSQP 6 ms.
 A status other than optimal is never ignored: the controller applies a safe
 move (the unconstrained move clipped to the move and command limits), counts
 the event in :attr:`QDMC.fallbacks` and keeps the last status in
@@ -34,12 +65,17 @@ from __future__ import annotations
 import daqp
 import numpy as np
 
+from dualarm.control import _qp
 from dualarm.control.dmc import DMC
 from dualarm.errors import ConfigError
 
 #: daqp exit flags that mean "solved" (1: optimal; 2: optimal with soft constraints violated)
 _SOLVED = (1, 2)
 _INF = 1e30
+_SOLVERS = ("auto", "dual", "daqp")
+_kernel = _qp.qdmc_kernel
+_BAD_INPUT = _qp.BAD_INPUT
+_IT_SLOT = _qp._H_ITER  # where the kernel leaves its iteration count
 
 
 def _limit(v, n: int, name: str, *, positive: bool = False) -> np.ndarray | None:
@@ -72,6 +108,14 @@ class QDMC(DMC):
         changed every sample with :meth:`update_move_matrix` (the closed loop
         passes the slave's inverse Jacobian, so that ``g`` is the joint move
         limit: joint speed limit x period).
+    solver: ``"auto"`` (default), ``"dual"`` or ``"daqp"`` (see the module
+        docstring); :attr:`solver` tells which one is used.  ``"dual"`` does
+        not take a move matrix.
+
+    After each :meth:`step`: :attr:`last_status` (1 optimal, else the
+    solver's exit code and the safe move was applied), :attr:`fallbacks`,
+    :attr:`solves`, :attr:`last_iterations`; :meth:`reset` forgets the
+    active set.
     """
 
     def __init__(
@@ -92,7 +136,10 @@ class QDMC(DMC):
         slack_weight: float = 1e4,
         move_matrix=None,
         move_matrix_limit=None,
+        solver: str = "auto",
     ):
+        if solver not in _SOLVERS:
+            raise ConfigError(f"must be one of {', '.join(map(repr, _SOLVERS))}, got {solver!r}", "solver")
         super().__init__(step_response, P, M, Q=Q, R=R, h=h, alpha=alpha, backend="numpy")
         nu, ny = self.nu, self.ny
         self.du_max = _limit(du_max, nu, "du_max", positive=True)
@@ -117,6 +164,18 @@ class QDMC(DMC):
             self._G = G.copy()
             self._g = _limit(move_matrix_limit, G.shape[0], "move_matrix_limit", positive=True)
         self._build_qp()
+        if solver == "dual" and self._G is not None:
+            raise ConfigError("the dual solver takes no move_matrix (G changes every sample); use 'daqp' or 'auto'",
+                              "solver")
+        use_dual = solver == "dual" or (solver == "auto" and self._G is None and _qp.HAVE_NUMBA)
+        self.solver = "dual" if use_dual else "daqp"
+        self._pack = None
+        self._F = self._I = None
+        if use_dual:
+            self._pack = _qp.QDMCPack(self.N, ny, nu, self.P, self.M, self._a_flat, self._h_flat, self._alpha_pow, self._K1,
+                                      self.du_max, self.u_min, self.u_max, self._blocks())
+            self._F, self._I = self._pack.F, self._pack.I
+            self._warm_up()
         self.reset()
 
     # ------------------------------------------------------------ QP set-up
@@ -162,6 +221,99 @@ class QDMC(DMC):
         self._active = self.du_max is not None or self._has_box or self._has_ylim or self._G is not None
         self._sense = np.zeros(self._n + self._C.shape[0], dtype=np.int32)
 
+    def _components(self) -> list[tuple[list[int], list[int]]]:
+        """Independent blocks (outputs, inputs): connected components of the model's input-output coupling.
+
+        Weights are diagonal and the limits act per input or per output, so
+        without a move matrix the QP splits into one QP per component.  A
+        component without inputs has nothing to decide and is left out.
+        """
+        ny, nu = self.ny, self.nu
+        coupled = np.any(self.a != 0.0, axis=0)  # (ny, nu)
+        parent = list(range(ny + nu))
+
+        def find(i):
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for o, j in zip(*np.nonzero(coupled)):
+            parent[find(int(o))] = find(ny + int(j))
+        groups: dict[int, tuple[list[int], list[int]]] = {}
+        for i in range(ny + nu):
+            g = groups.setdefault(find(i), ([], []))
+            (g[0] if i < ny else g[1]).append(i if i < ny else i - ny)
+        return [g for g in sorted(groups.values(), key=lambda g: g[1][:1]) if g[1]]
+
+    def _blocks(self) -> list[dict]:
+        """One QP per independent block (see :class:`dualarm.control._qp.BlockQP`), the same rows as :meth:`_build_qp`."""
+        M, P, nu, ny = self.M, self.P, self.nu, self.ny
+        out = []
+        for outs, ins in self._components():
+            ni = len(ins)
+            cols = np.array([i * nu + j for i in range(M) for j in ins], dtype=np.int64)
+            rows = np.array([i * ny + o for i in range(P) for o in outs], dtype=np.int64)
+            Ab = self.A[np.ix_(rows, cols)]
+            qb = self.Q_diag[rows]
+            ndu = cols.size
+            ns = len(outs) if self._has_ylim else 0
+            n = ndu + ns
+            Hd = Ab.T @ (qb[:, None] * Ab) + np.diag(self.R_diag[cols])
+            H = np.zeros((n, n))
+            H[:ndu, :ndu] = Hd
+            if ns:
+                H[ndu:, ndu:] = np.eye(ns) * self.slack_weight
+            K = np.zeros((n, rows.size))
+            K[:ndu] = np.linalg.solve(Hd, Ab.T * qb[None, :])
+            C, lo0, hi0, rk, ri = [], [], [], [], []
+
+            def row(c, lo, hi, kind=_qp.ROW_CONST, idx=0):
+                C.append(c)
+                lo0.append(lo)
+                hi0.append(hi)
+                rk.append(kind)
+                ri.append(idx)
+
+            eye = np.eye(n)
+            if self.du_max is not None:
+                for v in range(ndu):
+                    d = self.du_max[ins[v % ni]]
+                    row(eye[v], -d, d)
+            for s in range(ns):
+                row(eye[ndu + s], 0.0, _INF)
+            if self._has_box:
+                for i in range(M):
+                    for jj, j in enumerate(ins):
+                        c = np.zeros(n)
+                        c[jj : (i + 1) * ni : ni] = 1.0  # u(k+i) - u(k-1) = du(k) + ... + du(k+i)
+                        lo = -_INF if self.u_min is None else self.u_min[j]
+                        hi = _INF if self.u_max is None else self.u_max[j]
+                        row(c, lo, hi, _qp.ROW_U, j)
+            if ns:
+                for lim, sgn in ((self.y_max, -1.0), (self.y_min, 1.0)):
+                    if lim is None:
+                        continue
+                    for q, r in enumerate(rows):
+                        c = np.zeros(n)
+                        c[:ndu] = Ab[q]
+                        c[ndu + q % ns] = sgn  # y <= y_max + s  /  y >= y_min - s
+                        o = outs[q % ns]
+                        lo, hi = (-_INF, lim[o]) if sgn < 0 else (lim[o], _INF)
+                        row(c, lo, hi, _qp.ROW_FREE, int(r))
+            out.append({
+                "H": H, "C": np.array(C).reshape(-1, n), "K": K, "eidx": rows,
+                "xidx": np.r_[cols, np.full(ns, -1, dtype=np.int64)],
+                "lo0": np.array(lo0, dtype=float), "hi0": np.array(hi0, dtype=float),
+                "rkind": np.array(rk, dtype=np.int64), "ridx": np.array(ri, dtype=np.int64),
+            })
+        return out
+
+    def _warm_up(self) -> None:
+        """Load (or compile) the kernel now, not in the first control sample; on copies, so no state changes."""
+        p = self._pack
+        _qp.qdmc_kernel(p.F.copy(), p.I.copy(), np.zeros((self.P, self.ny)), np.zeros(self.ny))
+
     def _assemble(self) -> np.ndarray:
         if self._G is None:
             return np.ascontiguousarray(self._C_fixed)
@@ -187,6 +339,20 @@ class QDMC(DMC):
             self._dU = np.zeros(self.M * self.nu)
             # a fresh solver workspace: reset() must forget the old active set
             self._model = None
+            p = getattr(self, "_pack", None)
+            self._packed = p is not None
+            if p is not None:
+                # the state lives in the kernel's pack; the attributes the base class reads become views of it
+                p.reset()
+                p.pred[:] = self.__dict__["_pred_tm"].reshape(self.N, self.ny).T.reshape(-1)  # output-major in the pack
+                p.free[:] = self._free
+                p.err[:] = self._err
+                p.dU[:] = 0.0
+                p.du[:] = self._du
+                p.u[:] = self._u
+                p.corr[:] = self._last_corr
+                self._free, self._err, self._dU = p.free, p.err, p.dU
+                self._du, self._u, self._last_corr = p.du, p.u, p.corr
             self._C_changed = False
             self.fallbacks = 0
             self.last_status = 1
@@ -194,6 +360,18 @@ class QDMC(DMC):
             self.last_iterations = 0
 
     # ------------------------------------------------------------------ step
+    @property
+    def _pred(self) -> np.ndarray:
+        """The N-sample prediction y(k+1..k+N|k), time-major (N*ny,) (with the dual solver: a copy out of its pack)."""
+        p = self.__dict__.get("_pack")
+        if p is not None and self.__dict__.get("_packed", False):
+            return p.pred.reshape(self.ny, self.N).T.reshape(-1)
+        return self.__dict__["_pred_tm"]
+
+    @_pred.setter
+    def _pred(self, v) -> None:
+        self.__dict__["_pred_tm"] = v
+
     @property
     def planned_moves(self) -> np.ndarray:
         """The move sequence du(k..k+M-1) of the last step, (M, nu)."""
@@ -246,7 +424,31 @@ class QDMC(DMC):
         return u - self._u
 
     def step(self, y_measured, reference):
-        """One sample: the constrained first move, applied; returns u(k)."""
+        """One sample: the constrained first move, applied; returns u(k).
+
+        ``y_measured``: y(k), (ny,) (m); ``reference``: y_r(k+1..k+P), (P, ny) (m).
+        """
+        F = self._F
+        if F is None:
+            return self._step_daqp(y_measured, reference)
+        I = self._I
+        try:
+            st = _kernel(F, I, reference, y_measured)
+        except TypeError:  # not C-contiguous float64 arrays: converted below
+            st = _BAD_INPUT
+        if st == _BAD_INPUT:
+            r = np.ascontiguousarray(self._reference(reference)).reshape(self.P, self.ny)
+            st = _kernel(F, I, r, np.ascontiguousarray(self._measurement(y_measured)))
+        self.k += 1
+        self.solves += 1
+        self.last_status = st
+        self.last_iterations = int(I[_IT_SLOT])
+        if st != 1:
+            self.fallbacks += 1  # the kernel applied the safe move
+        u = self._u.copy()
+        return float(u[0]) if self._siso else u
+
+    def _step_daqp(self, y_measured, reference):
         free = self._free_response(y_measured)
         self._free = free[: self.P * self.ny]
         w = self._reference(reference)

@@ -32,6 +32,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from dualarm.control import DMC, QDMC
 from dualarm.robot import servo_discretisation
@@ -745,7 +746,16 @@ def paper_scenario() -> dict:
 
     sc = load_scenario("paper")
     sim_s = sc.samples * sc.timing.period_s
-    simulate(sc, controllers=["dmc"])  # warm: numba's cached kernels loaded once
+    from dualarm.control import tune_pid
+
+    # the first run loads numba's cached kernels and tunes the PID (remembered per model after it)
+    t0 = time.perf_counter()
+    first = simulate(sc)
+    wall_first = time.perf_counter() - t0
+    a00 = np.ascontiguousarray(first.step_response[:, 0, 0])
+    t0 = time.perf_counter()
+    tune_pid(a00, sc.timing.period_s)
+    tune_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     res_default = simulate(sc)
     wall = time.perf_counter() - t0
@@ -793,6 +803,8 @@ def paper_scenario() -> dict:
     return {
         "simulated_s": sim_s,
         "controllers": list(sc.run.controllers),
+        "end_to_end_first_wall_s": wall_first,
+        "pid_tuning_s": tune_s,
         "end_to_end_wall_s": wall,
         "end_to_end_realtime": sim_s / wall,
         "end_to_end_python_wall_s": wall_py,
@@ -856,6 +868,14 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="a few steps of every importable entry; writes nothing")
     ap.add_argument("--only", nargs="+", choices=ENTRIES, metavar="NAME", help=f"run only these entries: {', '.join(ENTRIES)}")
     args = ap.parse_args(argv)
+    # every matrix here is small: BLAS threads only add latency (threaded OpenBLAS
+    # took milliseconds for a 3x3 LAPACK call on this busy 2-core machine); the
+    # same single thread for every entry
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _main(args)
+
+
+def _main(args) -> int:
     smoke = args.smoke
     names = list(args.only) if args.only else list(ENTRIES)
     if smoke and not args.only:
@@ -982,9 +1002,10 @@ def paper_lines(p) -> list[str]:
     py, cp = p["engines"]["python"], p["engines"]["compiled"]
     out = [
         f"Paper scenario (two Puma 560, IK every sample, {p['simulated_s']:.1f} s simulated = 2000 samples):",
-        f"  simulate() end to end ({' + '.join(p['controllers'])}, incl. building the cell, identification, PID tuning, metrics): "
+        f"  simulate() end to end ({' + '.join(p['controllers'])}, incl. building the cell, identification, metrics): "
         f"{p['end_to_end_wall_s']:.3f} s wall = {p['end_to_end_realtime']:.1f} simulated s per wall s "
-        f"(Python loop: {p['end_to_end_python_wall_s']:.2f} s)",
+        f"(Python loop: {p['end_to_end_python_wall_s']:.2f} s); the first run also tunes the PID "
+        f"({p['pid_tuning_s']:.2f} s, remembered per model): {p['end_to_end_first_wall_s']:.2f} s",
         f"  set-up: build_cell {p['build_cell_s']:.3f} s, identify {p['identify_s']:.3f} s",
     ]
     for name, e in (("Python loop", py), ("compiled loop", cp)):
@@ -1101,12 +1122,18 @@ def notes(meta, rows, eq, missing, paper) -> list[str]:
                    "and the move is the input (u(k-1) an extra state). SLSQP reported failure in both closed-loop samples (\"positive "
                    "directional derivative for linesearch\"), though its moves, on the move limit there, match ours. Its 'max k>0' "
                    "and RMS over 2 samples say little.")
-    out.append("- daqp.Model persistent is what our QDMC does inside; the difference to `QDMC.step` is our wrapper's overhead "
-               "(input checks, building the bounds, the prediction bookkeeping). daqp.solve from scratch pays the set-up "
+    out.append("- Ours QDMC.step runs its own compiled dual active-set solver (`solver=\"dual\"`, the default without a joint-speed "
+               "move matrix; the method daqp uses). The problem splits into one QP per axis (3 x 50 variables, 100 rows) whose "
+               "constant factors are computed once; the working set and its factorisation carry over between samples, and the whole "
+               "sample is one compiled call. daqp.Model persistent is the same QP in one piece through daqp's Python API "
+               "(`QDMC(..., solver=\"daqp\")` does that; it stays the tests' reference). daqp.solve from scratch pays the set-up "
                "(factorisation of the 150 x 150 Hessian) and a cold active set every sample.")
-    out.append("- Worst case: the first sample includes one-off work (ours: the daqp workspace set-up), hence the 'max k>0' column. "
+    out.append("- Worst case: the first sample includes one-off work (ours: a cold working set, about 250 iterations), hence the "
+               "'max k>0' column. "
                "The p99 of the constrained entries comes from the start-up, where the 0.8 steps in y and z saturate the move limit "
                "for about 100 samples and the active set is large; after it only the sine is tracked (at most 3.1e-3 a sample).")
+    out.append("- BLAS runs single-threaded for every entry (threadpoolctl): the matrices are small, and threaded OpenBLAS "
+               "turned some 3 x 3 LAPACK calls into milliseconds while the machine was busy.")
     out.append("- Timings vary by 20-30 % from run to run on this 2-core machine (the same entry run twice); compare ratios within "
                "one run, and treat single max values as noisy (the garbage collector and the scheduler are not switched off).")
     if paper:

@@ -42,8 +42,10 @@ def workspace_layout(N: int, ny: int, nu: int, P: int) -> dict[str, slice]:
         ("hdr", HEADER),
         # y(k+1..k+N|k), output-major rings: y(k+1+i|k) of output o at o*N + (start + i) % N
         ("pred", ny * N),
-        ("h", ny * N),  # shifted correction vector h_{min(i+1, N-1)}, output-major
-        ("a", ny * nu * N),  # step response: a[(o * nu + j) * N + i]
+        # shifted correction vector h_{min(i+1, N-1)}, output-major, stored twice over
+        # (o*2N + i and o*2N + N + i): a ring's start at any place is one contiguous run
+        ("h", ny * 2 * N),
+        ("a", ny * nu * 2 * N),  # step response, twice over the same way: a[(o * nu + j) * 2N + i]
         ("amask", ny * nu),  # 1 where the (o, j) step response is not identically zero
         ("K1", nu * PN),  # first-move gain, output-major columns: K1[j, i*ny + o] at j*PN + o*P + i
         ("kmask", nu * ny),  # 1 where the (j, o) block of K1 is not identically zero
@@ -74,8 +76,9 @@ def dmc_workspace(a: np.ndarray, K1: np.ndarray, h: np.ndarray, alpha_pow: np.nd
     h = np.asarray(h, dtype=float)
     ws[:7] = (N, ny, nu, P, 1.0 if alpha_pow.size else 0.0, 0.0, 1.0 if np.all(h == 1.0) else 0.0)
     hs = h[np.minimum(np.arange(1, N + 1), N - 1)]
-    ws[lay["h"]] = hs.T.reshape(-1)
-    ws[lay["a"]] = np.transpose(a, (1, 2, 0)).reshape(-1)
+    ws[lay["h"]] = np.concatenate([hs.T, hs.T], axis=1).reshape(-1)
+    at = np.transpose(a, (1, 2, 0))  # (ny, nu, N)
+    ws[lay["a"]] = np.concatenate([at, at], axis=2).reshape(-1)
     ws[lay["amask"]] = np.any(a != 0.0, axis=0).reshape(-1)
     K1o = np.asarray(K1, dtype=float).reshape(nu, P, ny).transpose(0, 2, 1)  # (nu, ny, P)
     ws[lay["K1"]] = K1o.reshape(-1)
@@ -114,8 +117,9 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
         return -1
     o_p = HEADER
     o_h = o_p + ny * N
-    o_a = o_h + ny * N
-    o_am = o_a + ny * nu * N
+    N2 = 2 * N
+    o_a = o_h + ny * N2
+    o_am = o_a + ny * nu * N2
     o_k = o_am + ny * nu
     o_km = o_k + nu * PN
     o_al = o_km + nu * ny
@@ -155,7 +159,7 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
         fo = fr[o * P : o * P + P]
         eo_v = er[o * P : o * P + P]
         ao = al[o * P : o * P + P]
-        ho = hs[b : b + P]
+        ho = hs[o * N2 : o * N2 + P]
         for seg in range(2):
             i0 = 0 if seg == 0 else n1
             m = n1 if seg == 0 else P - n1
@@ -192,52 +196,48 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
             s += (s0 + s1) + (s2 + s3)
         du[j] = s
         u[j] += s
-    # correction and the applied move over the whole ring, in two contiguous
-    # runs; views indexed from 0 keep the loops free of index checks (vectorised)
+    # correction and the applied move over the whole ring in one contiguous run:
+    # physical p holds logical (p - new) mod N, i.e. index p + N - new of the doubled
+    # h and a; views indexed from 0 keep the loops free of index checks (vectorised)
+    off = N - new
     for o in range(ny):
         eo = e[o]
-        b = o * N
+        dst = pred[o * N : o * N + N]
+        hv = hs[o * N2 + off : o * N2 + off + N]
         n_nz = 0
         j_nz = 0
         for j in range(nu):
             if amask[o * nu + j] != 0.0:
                 n_nz += 1
                 j_nz = j
-        for seg in range(2):
-            lo = new if seg == 0 else 0
-            hi = N if seg == 0 else new
-            lg = 0 if seg == 0 else N - new  # logical index of physical lo
-            n = hi - lo
-            dst = pred[b + lo : b + hi]
-            hv = hs[b + lg : b + lg + n]
-            if n_nz == 1:  # decoupled axes: one input drives this output
-                d = du[j_nz]
-                ab = (o * nu + j_nz) * N + lg
-                av = A[ab : ab + n]
-                if h_ones:
-                    for t in range(n):
-                        dst[t] += eo + av[t] * d
-                else:
-                    for t in range(n):
-                        dst[t] += hv[t] * eo + av[t] * d
+        if n_nz == 1:  # decoupled axes: one input drives this output
+            d = du[j_nz]
+            ab = (o * nu + j_nz) * N2 + off
+            av = A[ab : ab + N]
+            if h_ones:
+                for t in range(N):
+                    dst[t] += eo + av[t] * d
+            else:
+                for t in range(N):
+                    dst[t] += hv[t] * eo + av[t] * d
+            continue
+        if nu == 3 and n_nz == 3:  # the usual coupled Cartesian case: one fused pass
+            d0, d1, d2 = du[0], du[1], du[2]
+            ab = o * 3 * N2 + off
+            a0 = A[ab : ab + N]
+            a1 = A[ab + N2 : ab + N2 + N]
+            a2 = A[ab + 2 * N2 : ab + 2 * N2 + N]
+            for t in range(N):
+                dst[t] += hv[t] * eo + a0[t] * d0 + a1[t] * d1 + a2[t] * d2
+            continue
+        for t in range(N):
+            dst[t] += hv[t] * eo
+        for j in range(nu):
+            if amask[o * nu + j] == 0.0:
                 continue
-            if nu == 3 and n_nz == 3:  # the usual coupled Cartesian case: one fused pass
-                d0, d1, d2 = du[0], du[1], du[2]
-                ab = o * 3 * N + lg
-                a0 = A[ab : ab + n]
-                a1 = A[ab + N : ab + N + n]
-                a2 = A[ab + 2 * N : ab + 2 * N + n]
-                for t in range(n):
-                    dst[t] += hv[t] * eo + a0[t] * d0 + a1[t] * d1 + a2[t] * d2
-                continue
-            for t in range(n):
-                dst[t] += hv[t] * eo
-            for j in range(nu):
-                if amask[o * nu + j] == 0.0:
-                    continue
-                d = du[j]
-                ab = (o * nu + j) * N + lg
-                av = A[ab : ab + n]
-                for t in range(n):
-                    dst[t] += av[t] * d
+            d = du[j]
+            ab = (o * nu + j) * N2 + off
+            av = A[ab : ab + N]
+            for t in range(N):
+                dst[t] += av[t] * d
     return 0

@@ -460,7 +460,7 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
             for o in range(ny):
                 s = 0.0
                 for jj in range(nu):
-                    s += ws[o_a + (o * nu + jj) * N] * ws[o_d + jj]
+                    s += ws[o_a + (o * nu + jj) * 2 * N] * ws[o_d + jj]  # a is stored twice over (2N)
                 predicted[k + 1, o] = ws[o_f + o * P] + s  # free is output-major
             if k % snap_every == 0:
                 for r in range(PN):

@@ -16,7 +16,8 @@ metrics, to 1e-9).  What it compiles, per sample:
   kernel as ``DMC.step`` (:func:`dualarm.control._kernels.dmc_ws_step`), or
   the PID baseline.
 
-QDMC stays on the Python loop (its QP solver is called from Python).
+QDMC stays on the Python loop: with the joint-speed limits (a move matrix
+that changes every sample) its QP goes through daqp's Python API.
 Controller step times are taken with ``clock_gettime(CLOCK_MONOTONIC)``
 around the controller's part of the sample.
 """

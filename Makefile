@@ -12,7 +12,7 @@ $(VENV)/created:
 	$(PIP) install --quiet --upgrade pip
 	touch $@
 
-$(VENV)/installed: $(VENV)/created pyproject.toml
+$(VENV)/installed: $(VENV)/created pyproject.toml setup.py src/dualarm/control/_cdmc.c
 	$(PIP) install --quiet -e .
 	touch $@
 
@@ -35,4 +35,4 @@ bench: install-test
 	$(PY) bench/run.py
 
 clean:
-	rm -rf $(VENV) results build src/*.egg-info
+	rm -rf $(VENV) results build src/*.egg-info src/dualarm/control/*.so

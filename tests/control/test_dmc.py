@@ -249,3 +249,58 @@ def test_next_prediction_is_the_first_row_of_prediction():
             c.step(y, np.tile([np.cos(k / 7), 0.2, -0.1], (15, 1)))
             np.testing.assert_allclose(c.next_prediction, c.prediction[0], atol=1e-14)
             y = y + 0.1 * rng.normal(size=3)
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        dict(ny=3, nu=3, N=60, P=20, M=8, coupled=True, h="ramp", alpha=0.9),
+        dict(ny=3, nu=3, N=40, P=40, M=5, coupled=False, h="ones", alpha=0.0),  # P = N: the ring wraps inside the horizon
+        dict(ny=2, nu=4, N=50, P=15, M=6, coupled=True, h="ones", alpha=0.5),
+        dict(ny=1, nu=1, N=30, P=10, M=3, coupled=True, h="ramp", alpha=0.0),
+        dict(ny=6, nu=6, N=35, P=12, M=4, coupled=False, h="ramp", alpha=0.7),
+    ],
+)
+def test_c_kernel_leaves_the_numba_kernels_workspace_bit_for_bit(case):
+    """The C sample (dualarm.control._cdmc) and the numba kernel: identical workspaces and commands, every sample."""
+    c_ext = pytest.importorskip("dualarm.control._cdmc", reason="the optional C extension is not built")
+    from dualarm.control._kernels import dmc_ws_step, workspace_layout
+
+    rng = np.random.default_rng(31)
+    ny, nu, N, P = case["ny"], case["nu"], case["N"], case["P"]
+    a = random_mimo(rng, N=N, ny=ny, nu=nu)
+    if not case["coupled"]:
+        a = a * np.eye(ny, nu)[None]
+    h = np.linspace(1.0, 0.4, N) if case["h"] == "ramp" else None
+    ctrl = DMC(a, P, case["M"], R=0.2, h=h, alpha=case["alpha"])
+    assert ctrl.kernel == "c"
+    ws_c, ws_n = ctrl._ws.copy(), ctrl._ws.copy()
+    y = np.zeros(ny)
+    for k in range(3 * N):
+        w = np.ascontiguousarray(np.sin(k / 7.0 + np.arange(ny))[None, :] + rng.normal(0, 0.01, (P, ny)))
+        u = c_ext.step(ws_c, w, y)
+        assert dmc_ws_step(ws_n, w, y) == 0
+        np.testing.assert_array_equal(ws_c, ws_n)
+        np.testing.assert_array_equal(u, ws_n[workspace_layout(N, ny, nu, P)["u"]])
+        y = 0.7 * y + 0.3 * u[:ny]
+    # what the fast path does not take is handed back untouched
+    before = ws_c.copy()
+    assert c_ext.step(ws_c, w.astype(np.float32), y) is None
+    assert c_ext.step(ws_c, np.ones((2 * P, ny))[::2], y) is None  # not contiguous
+    assert c_ext.step(ws_c, w, np.zeros(ny + 1)) is None
+    assert c_ext.step(ws_c, w[:-1], y) is None
+    np.testing.assert_array_equal(ws_c, before)
+
+
+def test_backends_agree_through_the_public_step():
+    rng = np.random.default_rng(5)
+    a = random_mimo(rng, N=50, ny=3, nu=3)
+    ctrls = [DMC(a, 15, 5, R=0.3, alpha=0.8, backend=b) for b in ("auto", "numba", "numpy")]
+    assert ctrls[1].kernel == "numba" and ctrls[2].kernel == "numpy"
+    y = np.zeros(3)
+    for k in range(100):
+        w = np.tile([np.cos(k / 9), 0.1, -0.2], (15, 1))
+        us = [c.step(y, w) for c in ctrls]
+        np.testing.assert_array_equal(us[0], us[1])
+        np.testing.assert_allclose(us[0], us[2], atol=1e-12)
+        y = 0.8 * y + 0.2 * us[0]

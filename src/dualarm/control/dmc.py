@@ -27,6 +27,11 @@ from __future__ import annotations
 import numpy as np
 
 from dualarm.control._kernels import HAVE_NUMBA, dmc_workspace, dmc_ws_step, time_major, workspace_layout
+
+try:  # the optional C extension (setup.py); the numba kernel does the same arithmetic
+    from dualarm.control._cdmc import step as _c_step
+except ImportError:  # pragma: no cover - built by every install with a C compiler
+    _c_step = None
 from dualarm.errors import ConfigError
 
 
@@ -144,9 +149,12 @@ class DMC:
         mistaken for an error.
 
     backend:
-        ``"auto"`` (default): the compiled kernel when numba is available,
-        else NumPy; ``"numpy"``: always the NumPy reference code.  Both give
-        the same moves (tested to 1e-12).
+        ``"auto"`` (default): the compiled sample, in C
+        (:mod:`dualarm.control._cdmc`, when the extension was built) else
+        the numba kernel; ``"numba"``: the numba kernel; ``"numpy"``: always
+        the NumPy reference code.  The C and numba kernels leave the same
+        workspace to the last bit, the NumPy code gives the same moves to
+        1e-12 (tested).  :attr:`kernel` says which one runs.
 
     Contract: :meth:`reset` clears every piece of state; :meth:`step` takes
     the measured output y(k) and the reference y_r(k+1..k+P) and returns the
@@ -195,9 +203,9 @@ class DMC:
         # response of the N-sample prediction to the first move: (N*ny, nu)
         self._a_flat = a.reshape(N * ny, nu).copy()
         self._h_flat = np.ascontiguousarray(hv.reshape(N * ny))
-        if backend not in ("auto", "numpy"):
-            raise ConfigError(f"must be 'auto' or 'numpy', got {backend!r}", "backend")
-        self.backend = "numba" if (backend == "auto" and HAVE_NUMBA) else "numpy"
+        if backend not in ("auto", "numba", "numpy"):
+            raise ConfigError(f"must be 'auto', 'numba' or 'numpy', got {backend!r}", "backend")
+        self.backend = "numba" if (backend != "numpy" and HAVE_NUMBA) else "numpy"
         PN = P * ny
         self._ws = None
         if self.backend == "numba":
@@ -210,6 +218,9 @@ class DMC:
             self._buf_slice = slice(lay["e"].start, lay["size"].stop)
             # load (or compile) the kernel now, not in the first control sample
             dmc_ws_step(self._ws.copy(), np.zeros((P, ny)), np.zeros(ny))
+        self._c_step = _c_step if (backend == "auto" and self._ws is not None) else None
+        #: which code runs a sample: "c", "numba" or "numpy"
+        self.kernel = "c" if self._c_step is not None else self.backend
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -336,6 +347,12 @@ class DMC:
         """
         ws = self._ws
         if ws is not None:
+            c_step = self._c_step
+            if c_step is not None:
+                u = c_step(ws, reference, y_measured)  # None: not float64 C arrays of the right shapes
+                if u is not None:
+                    self.k += 1
+                    return float(u[0]) if self._siso else u
             # the compiled sample (see dualarm.control._kernels); float64 (P, ny)
             # reference and (ny,) measurement go straight in, the rest is converted
             try:

@@ -1004,8 +1004,8 @@ def paper_lines(p) -> list[str]:
         f"Paper scenario (two Puma 560, IK every sample, {p['simulated_s']:.1f} s simulated = 2000 samples):",
         f"  simulate() end to end ({' + '.join(p['controllers'])}, incl. building the cell, identification, metrics): "
         f"{p['end_to_end_wall_s']:.3f} s wall = {p['end_to_end_realtime']:.1f} simulated s per wall s "
-        f"(Python loop: {p['end_to_end_python_wall_s']:.2f} s); the first run also tunes the PID "
-        f"({p['pid_tuning_s']:.2f} s, remembered per model): {p['end_to_end_first_wall_s']:.2f} s",
+        f"(Python loop: {p['end_to_end_python_wall_s']:.2f} s); the first run in a process also loads numba's cached kernels "
+        f"and tunes the PID ({p['pid_tuning_s']:.2f} s, remembered per model): {p['end_to_end_first_wall_s']:.2f} s",
         f"  set-up: build_cell {p['build_cell_s']:.3f} s, identify {p['identify_s']:.3f} s",
     ]
     for name, e in (("Python loop", py), ("compiled loop", cp)):

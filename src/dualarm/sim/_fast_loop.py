@@ -516,8 +516,15 @@ def _pid_arrays(pid, ny: int) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(f, dtype=float), state
 
 
-def run_compiled(cell, controller, seed: int, outputs: str, y0: np.ndarray, sensor, estimator_cfg, arrays: dict) -> dict:
+def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: dict) -> dict:
     """Run every sample in :func:`run_kernel`; fills ``arrays`` (the run's outputs) and returns sensor stats.
+
+    ``controller`` is reset (DMC or PID, see :func:`supports`); ``outputs``
+    "position" or "pose"; ``sensor`` the run's fresh, seeded
+    :class:`~dualarm.coordination.sensor.LaserSensor` (its random numbers are
+    drawn here); ``estimator_cfg`` (compensate_latency, filter_hz or None,
+    order); ``arrays`` the preallocated outputs of ``closed_loop.run_loop``
+    (m, rad, s), plus ``snapshots`` on return.
 
     Raises :class:`~dualarm.errors.UnreachableTarget` (the Python loop's
     message) when the slave's IK fails, :class:`~dualarm.errors.ConfigError`

@@ -207,7 +207,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
             "q_m": q_m, "q_s": q_s, "q_s_cmd": q_s_cmd, "step_time": step_time, "snap_every": SNAPSHOT_EVERY,
         }
         est = (sn.compensate_latency, sn.deviation_filter_hz or None, sn.deviation_filter_order)
-        sensor_stats = run_compiled(cell, controller, seed, outputs, y0, sensor, est, arrays)
+        sensor_stats = run_compiled(cell, controller, outputs, sensor, est, arrays)
         snapshots = arrays["snapshots"]
     for k in range(n if use == "python" else 0):
         T_st = slave.tool_pose()

@@ -304,3 +304,15 @@ def test_backends_agree_through_the_public_step():
         np.testing.assert_array_equal(us[0], us[1])
         np.testing.assert_allclose(us[0], us[2], atol=1e-12)
         y = 0.8 * y + 0.2 * us[0]
+
+
+def test_c_kernel_refuses_a_workspace_that_is_not_a_dmc_layout():
+    c_ext = pytest.importorskip("dualarm.control._cdmc", reason="the optional C extension is not built")
+    ctrl = DMC(first_order(30, 3.0), 10, 3)
+    w, y = np.zeros((10, 1)), np.zeros(1)
+    for slot, bad in ((0, np.nan), (0, 0.0), (1, -3.0), (3, 31.0), (5, 30.0), (5, -1.0)):
+        ws = ctrl._ws.copy()
+        ws[slot] = bad
+        assert c_ext.step(ws, w, y) is None, (slot, bad)
+    assert c_ext.step(ctrl._ws[:20].copy(), w, y) is None  # too short for its header
+    assert c_ext.step(ctrl._ws.copy(), w, y) is not None

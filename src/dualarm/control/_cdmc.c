@@ -49,6 +49,12 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     npy_intp wsn = PyArray_DIM((PyArrayObject *)o_ws, 0);
     if (wsn < HEADER)
         Py_RETURN_NONE;
+    /* a header that is not the layout's (sizes >= 1, P <= N, start in [0, N)): not ours */
+    for (int i = 0; i < 4; i++)
+        if (!(ws[i] >= 1.0 && ws[i] <= 1e9))
+            Py_RETURN_NONE;
+    if (!(ws[5] >= 0.0 && ws[5] < ws[0]) || ws[3] > ws[0])
+        Py_RETURN_NONE;
     const npy_intp N = (npy_intp)ws[0], ny = (npy_intp)ws[1], nu = (npy_intp)ws[2], P = (npy_intp)ws[3];
     const int soften = ws[4] != 0.0;
     const npy_intp start = (npy_intp)ws[5];

@@ -316,3 +316,48 @@ def test_c_kernel_refuses_a_workspace_that_is_not_a_dmc_layout():
         assert c_ext.step(ws, w, y) is None, (slot, bad)
     assert c_ext.step(ctrl._ws[:20].copy(), w, y) is None  # too short for its header
     assert c_ext.step(ctrl._ws.copy(), w, y) is not None
+
+
+def test_read_only_and_foreign_byte_order_inputs_give_the_numpy_answer():
+    """Inputs the compiled kernels do not take directly are converted, never misread."""
+    from dualarm.control.qdmc import QDMC
+
+    a = random_mimo(np.random.default_rng(2), N=40, ny=3, nu=3)
+    ref = np.full((10, 3), 0.5)
+    ref.flags.writeable = False
+    y = np.array([0.1, -0.2, 0.05])
+    y.flags.writeable = False
+    for make in (lambda be: DMC(a, 10, 3, backend=be), lambda be: QDMC(a, 10, 3, du_max=0.05, solver="dual" if be != "numpy" else "daqp")):
+        want = make("numpy").step(y, ref)
+        for be in ("auto", "numba"):
+            np.testing.assert_allclose(make(be).step(y, ref), want, atol=1e-12)
+            np.testing.assert_allclose(make(be).step(y.astype(">f8"), ref.astype(">f8")), want, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["dmc", "dmc-numba", "qdmc-dual"])
+def test_pickled_and_copied_controllers_carry_on_exactly(kind):
+    import copy
+    import pickle
+
+    from dualarm.control.qdmc import QDMC
+
+    a = random_mimo(np.random.default_rng(9), N=40, ny=3, nu=3)
+    make = {
+        "dmc": lambda: DMC(a, 10, 3, R=0.5),
+        "dmc-numba": lambda: DMC(a, 10, 3, R=0.5, backend="numba"),
+        "qdmc-dual": lambda: QDMC(a, 10, 3, R=0.5, du_max=0.02, solver="dual"),
+    }[kind]
+    c = make()
+    ref = np.tile([0.5, -0.3, 0.2], (10, 1))
+    y = np.zeros(3)
+    for _ in range(5):
+        c.step(y, ref)
+    clones = [pickle.loads(pickle.dumps(c)), copy.deepcopy(c)]
+    for k in range(30):
+        y = y + 0.01 * np.array([1.0, -1.0, 0.5])
+        want = c.step(y, ref)
+        for d in clones:
+            np.testing.assert_array_equal(d.step(y, ref), want)
+    for d in clones:  # reset reaches the clone's own state
+        d.reset()
+        np.testing.assert_array_equal(d.u, np.zeros(3))

@@ -21,13 +21,14 @@
 
 #define HEADER 8
 
-static int is_f64_c(PyObject *o, int ndim)
+/* a float64 array in native byte order, C-contiguous and aligned (and writeable when written to) */
+static int is_f64_c(PyObject *o, int ndim, int writeable)
 {
     if (!PyArray_Check(o))
         return 0;
     PyArrayObject *a = (PyArrayObject *)o;
-    return PyArray_NDIM(a) == ndim && PyArray_TYPE(a) == NPY_DOUBLE && PyArray_IS_C_CONTIGUOUS(a) &&
-           PyArray_ISALIGNED(a) && PyArray_ISWRITEABLE(a);
+    return PyArray_NDIM(a) == ndim && PyArray_TYPE(a) == NPY_DOUBLE && PyArray_ISNOTSWAPPED(a) &&
+           PyArray_IS_C_CONTIGUOUS(a) && PyArray_ISALIGNED(a) && (!writeable || PyArray_ISWRITEABLE(a));
 }
 
 static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -38,11 +39,9 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         return NULL;
     }
     PyObject *o_ws = args[0], *o_w = args[1], *o_y = args[2];
-    if (!is_f64_c(o_ws, 1) || !is_f64_c(o_w, 2) || !PyArray_Check(o_y))
+    if (!is_f64_c(o_ws, 1, 1) || !is_f64_c(o_w, 2, 0) || !is_f64_c(o_y, 1, 0))
         Py_RETURN_NONE;
     PyArrayObject *a_y = (PyArrayObject *)o_y;
-    if (PyArray_NDIM(a_y) != 1 || PyArray_TYPE(a_y) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(a_y) || !PyArray_ISALIGNED(a_y))
-        Py_RETURN_NONE;
     double *ws = (double *)PyArray_DATA((PyArrayObject *)o_ws);
     const double *w_in = (const double *)PyArray_DATA((PyArrayObject *)o_w);
     const double *y = (const double *)PyArray_DATA(a_y);
@@ -51,10 +50,18 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         Py_RETURN_NONE;
     /* a header that is not the layout's (sizes >= 1, P <= N, start in [0, N)): not ours */
     for (int i = 0; i < 4; i++)
-        if (!(ws[i] >= 1.0 && ws[i] <= 1e9))
+        if (!(ws[i] >= 1.0 && ws[i] <= 1e7))
             Py_RETURN_NONE;
     if (!(ws[5] >= 0.0 && ws[5] < ws[0]) || ws[3] > ws[0])
         Py_RETURN_NONE;
+    {
+        /* the layout's length, in doubles (no integer overflow), against the array's */
+        const double dN = ws[0], dny = ws[1], dnu = ws[2], dP = ws[3];
+        const double need = HEADER + dny * dN + 2.0 * dny * dN + 2.0 * dny * dnu * dN + dny * dnu + dnu * dP * dny +
+                            dnu * dny + dP * dny + dny + 2.0 * dnu + 2.0 * dP * dny;
+        if (need > (double)wsn)
+            Py_RETURN_NONE;
+    }
     const npy_intp N = (npy_intp)ws[0], ny = (npy_intp)ws[1], nu = (npy_intp)ws[2], P = (npy_intp)ws[3];
     const int soften = ws[4] != 0.0;
     const npy_intp start = (npy_intp)ws[5];

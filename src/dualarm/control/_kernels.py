@@ -98,7 +98,7 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     """One DMC sample on workspace ``ws``; reference ``w_in`` (P, ny), measurement ``y`` (ny,).
 
     Returns 0, or -1 (nothing changed) when the shapes do not match the
-    workspace.  On return the buffer part of ``ws`` holds the correction e,
+    workspace or the workspace does not match its header.  On return the buffer part of ``ws`` holds the correction e,
     the new command u and move du, the corrected free response y_P0 and the
     (softened) reference minus it (both output-major).
 
@@ -115,6 +115,10 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     PN = P * ny
     if y.shape[0] != ny or w_in.shape[0] != P or w_in.shape[1] != ny:
         return -1
+    if N < 1 or ny < 1 or nu < 1 or P < 1 or P > N or start < 0 or start >= N:
+        return -1
+    if HEADER + 3 * ny * N + 2 * ny * nu * N + 2 * nu * ny + nu * PN + 3 * PN + ny + 2 * nu > ws.shape[0]:
+        return -1  # not a workspace of workspace_layout
     o_p = HEADER
     o_h = o_p + ny * N
     N2 = 2 * N

@@ -736,14 +736,24 @@ class QDMCPack:
         head[_H_ITLIM] = 10 * max((n + m for n, m in self.sizes), default=0) + 100
         self.F = np.concatenate(fparts)
         self.I = np.concatenate([head, tab.reshape(-1)] + iparts)
-        self.tab = self.I[_HEAD : _HEAD + _T_COLS * len(blocks)].reshape(len(blocks), _T_COLS)
-        F = self.F
+        self._bind()
+
+    def _bind(self) -> None:
+        """The views into F and I (after construction, and again after a copy or unpickling)."""
+        F, I = self.F, self.I
+        N, ny, nu, P, M, nb = (int(I[k]) for k in (_H_N, _H_NY, _H_NU, _H_P, _H_M, _H_NB))
+        PN = P * ny
+        self.tab = I[_HEAD : _HEAD + _T_COLS * nb].reshape(nb, _T_COLS)
 
         def view(key, size):
-            return F[head[key] : head[key] + size]
+            return F[I[key] : I[key] + size]
 
         self.pred, self.free, self.err = view(_H_PRED, N * ny), view(_H_FREE, PN), view(_H_ERR, PN)
         self.dU, self.du, self.u, self.corr = view(_H_DUALL, M * nu), view(_H_DU, nu), view(_H_U, nu), view(_H_CORR, ny)
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state)
+        self._bind()
 
     @property
     def iterations(self) -> int:

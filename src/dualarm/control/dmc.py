@@ -211,17 +211,28 @@ class DMC:
         if self.backend == "numba":
             # one flat workspace holds the compiled kernel's constants and state
             self._ws = dmc_workspace(a, self._K1, hv, self._alpha_pow, P)
-            lay = workspace_layout(N, ny, nu, P)
-            self._v_pred = self._ws[lay["pred"]]
-            self._v_e, self._v_u, self._v_du = self._ws[lay["e"]], self._ws[lay["u"]], self._ws[lay["du"]]
-            self._v_free, self._v_err = self._ws[lay["free"]], self._ws[lay["err"]]
-            self._buf_slice = slice(lay["e"].start, lay["size"].stop)
+            self._bind_views()
             # load (or compile) the kernel now, not in the first control sample
             dmc_ws_step(self._ws.copy(), np.zeros((P, ny)), np.zeros(ny))
         self._c_step = _c_step if (backend == "auto" and self._ws is not None) else None
         #: which code runs a sample: "c", "numba" or "numpy"
         self.kernel = "c" if self._c_step is not None else self.backend
         self.reset()
+
+    def _bind_views(self) -> None:
+        """Views into the workspace (after construction, and again after a copy or unpickling)."""
+        lay = workspace_layout(self.N, self.ny, self.nu, self.P)
+        ws = self._ws
+        self._v_pred = ws[lay["pred"]]
+        self._v_e, self._v_u, self._v_du = ws[lay["e"]], ws[lay["u"]], ws[lay["du"]]
+        self._v_free, self._v_err = ws[lay["free"]], ws[lay["err"]]
+        self._buf_slice = slice(lay["e"].start, lay["size"].stop)
+
+    def __setstate__(self, state) -> None:
+        # pickle and copy store views as separate arrays: point them into the workspace again
+        self.__dict__.update(state)
+        if self.__dict__.get("_ws") is not None:
+            self._bind_views()
 
     # ------------------------------------------------------------------ state
     def reset(self, y0=None, u0=None) -> None:
@@ -360,8 +371,9 @@ class DMC:
             except TypeError:
                 rc = -1
             if rc:
-                r = np.ascontiguousarray(self._reference(reference)).reshape(self.P, self.ny)
-                dmc_ws_step(ws, r, np.ascontiguousarray(self._measurement(y_measured)))
+                # fresh writeable copies: numba's signature takes no read-only arrays
+                r = np.array(self._reference(reference), dtype=float, order="C").reshape(self.P, self.ny)
+                dmc_ws_step(ws, r, np.array(self._measurement(y_measured), dtype=float))
             self.k += 1
             u = self._v_u.copy()
             return float(u[0]) if self._siso else u

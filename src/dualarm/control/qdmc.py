@@ -359,6 +359,15 @@ class QDMC(DMC):
             self.solves = 0
             self.last_iterations = 0
 
+    def __setstate__(self, state) -> None:
+        super().__setstate__(state)  # the pack re-binds its own views when it is unpickled
+        p = self.__dict__.get("_pack")
+        if p is not None:
+            self._F, self._I = p.F, p.I
+            if self.__dict__.get("_packed", False):
+                self._free, self._err, self._dU = p.free, p.err, p.dU
+                self._du, self._u, self._last_corr = p.du, p.u, p.corr
+
     # ------------------------------------------------------------------ step
     @property
     def _pred(self) -> np.ndarray:
@@ -437,8 +446,9 @@ class QDMC(DMC):
         except TypeError:  # not C-contiguous float64 arrays: converted below
             st = _BAD_INPUT
         if st == _BAD_INPUT:
-            r = np.ascontiguousarray(self._reference(reference)).reshape(self.P, self.ny)
-            st = _kernel(F, I, r, np.ascontiguousarray(self._measurement(y_measured)))
+            # fresh writeable copies: the kernel's signature takes no read-only arrays
+            r = np.array(self._reference(reference), dtype=float, order="C").reshape(self.P, self.ny)
+            st = _kernel(F, I, r, np.array(self._measurement(y_measured), dtype=float))
         self.k += 1
         self.solves += 1
         self.last_status = st

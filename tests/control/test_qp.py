@@ -206,3 +206,13 @@ def test_sparse_rows_rebuild_c():
         rebuilt[i, ccol[rptr[i] : rptr[i + 1]]] += cval[rptr[i] : rptr[i + 1]]
     np.testing.assert_allclose(rebuilt, C, atol=1e-15)
     assert rptr[-1] < np.count_nonzero(C)  # the cumulative sums are chained
+
+
+def test_crossed_bounds_are_infeasible_as_in_daqp():
+    from dualarm.control._qp import DualQP
+
+    H = np.array([[2.0, 0.0], [0.0, 1.0]])
+    C = np.array([[1.0, 1.0]])
+    qp = DualQP(H, C)
+    x = qp.solve(np.zeros(2), np.array([0.5]), np.array([0.2]))
+    assert qp.status == -1 and np.all(np.isnan(x))

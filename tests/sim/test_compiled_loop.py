@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -95,13 +96,23 @@ def test_custom_dh_scenario_file_equals_the_python_loop():
 def test_unreachable_command_fails_alike_in_both_engines():
     """A controller that commands the torch out of reach: the same UnreachableTarget, at the same sample."""
     sc = _short("paper", 200, dmc={"R": 1e-4, "alpha": 0.0}, servo={"max_acceleration_rad_s2": 5.0})
-    errs = []
+    cell = build_cell(sc)
+    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+    errs, ctrls = [], []
     for engine in ("python", "compiled"):
+        ctrl = make_controller("dmc", cell, a)
         with pytest.raises(UnreachableTarget) as ei:
-            simulate(sc, ["dmc"], engine=engine)
-        errs.append(str(ei.value))
-    assert errs[0] == errs[1]
-    assert "at sample" in errs[0]
+            run_loop(cell, ctrl, "dmc", sc.seed, engine=engine)
+        errs.append(ei.value)
+        ctrls.append(ctrl)
+    # same sample and target; the residual of a failed search is not compared (it is chaotic in the last bits)
+    strip = lambda e: re.sub(r"residual [^)]*", "residual", str(e))  # noqa: E731
+    assert strip(errs[0]) == strip(errs[1]) and errs[0].sample == errs[1].sample
+    assert "at sample" in str(errs[0])
+    # the controller stopped where the Python loop's did
+    assert ctrls[0].k == ctrls[1].k > 0
+    np.testing.assert_allclose(ctrls[1].u, ctrls[0].u, atol=1e-9)
+    np.testing.assert_allclose(ctrls[1].last_move, ctrls[0].last_move, atol=1e-9)
 
 
 def test_engine_choice_is_checked():
@@ -204,3 +215,65 @@ def test_compiled_ik_path_names_the_failing_sample_as_the_reference_does():
             _ik_path(cell.master, poses, cell.q_master_plan[0], cell.period_s, "master", 40, compiled=compiled)
         msgs.append(str(ei.value))
     assert msgs[0] == msgs[1] and "sample 25" in msgs[0]
+
+
+def test_pid_state_after_a_compiled_run_is_the_python_loops():
+    sc = _short("paper", 300)
+    cell = build_cell(sc)
+    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+    pids = []
+    for engine in ("python", "compiled"):
+        pid = make_controller("pid", cell, a)
+        run_loop(cell, pid, "pid", sc.seed, engine=engine)
+        pids.append(pid)
+    for attr in ("u", "last_move", "last_error", "integral"):
+        np.testing.assert_allclose(getattr(pids[1], attr), getattr(pids[0], attr), atol=1e-12, err_msg=attr)
+    assert pids[0].k == pids[1].k == 300
+
+
+def test_a_controller_that_does_not_fit_the_scenario_fails_alike():
+    from dualarm.control import DMC
+
+    sc = _short("paper", 100)
+    cell = build_cell(sc)
+    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+    msgs = []
+    for engine in ("python", "compiled"):
+        with pytest.raises(ConfigError) as ei:
+            run_loop(cell, DMC(a, 20, 5), "dmc", sc.seed, engine=engine)  # P = 20, the scenario's horizon is 50
+        msgs.append(str(ei.value))
+    assert msgs[0] == msgs[1] and "reference" in msgs[0]
+
+
+def test_compiled_engine_refuses_qdmc_before_any_work():
+    with pytest.raises(ConfigError, match="engine"):
+        simulate(_short("paper-limited", 100), ["dmc", "qdmc"], engine="compiled")
+
+
+def test_single_thread_blas_restores_the_limits_after_overlapping_uses():
+    import threading
+
+    from threadpoolctl import threadpool_info
+
+    from dualarm.sim.closed_loop import single_thread_blas
+
+    def blas_threads():
+        return sorted(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+    before = blas_threads()
+    inside = []
+    gate = threading.Barrier(2)
+
+    def user():
+        with single_thread_blas():
+            gate.wait()  # both inside at once
+            inside.append(blas_threads())
+            gate.wait()
+
+    ts = [threading.Thread(target=user) for _ in range(2)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert all(all(n == 1 for n in x) for x in inside)
+    assert blas_threads() == before

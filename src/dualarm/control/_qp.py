@@ -575,6 +575,9 @@ class DualQP:
         lo = np.ascontiguousarray(lo, dtype=float)
         hi = np.ascontiguousarray(hi, dtype=float)
         x = np.full(self.n, np.nan)
+        if np.any(lo > hi):  # crossed bounds: no point satisfies the row (daqp's exit code)
+            self.status, self.iterations = -1, 0
+            return x
         y, yu, raw, lon, hin, xu = self._scratch
         st, it = _dense_solve(d["Hinv"], d["S"], d["G"], d["chain"], d["rptr"], d["ccol"], d["cval"], d["sig_inv"], f, lo,
                               hi, self._L, self._V, self._IW, y, yu, raw, lon, hin, xu, x, self.iter_limit)

@@ -16,8 +16,9 @@ metrics, to 1e-9).  What it compiles, per sample:
   kernel as ``DMC.step`` (:func:`dualarm.control._kernels.dmc_ws_step`), or
   the PID baseline.
 
-QDMC stays on the Python loop: with the joint-speed limits (a move matrix
-that changes every sample) its QP goes through daqp's Python API.
+QDMC stays on the Python loop: its solvers (the compiled dual active-set
+kernel, or daqp for the joint-speed move matrix) are called once a sample
+from Python.
 Controller step times are taken with ``clock_gettime(CLOCK_MONOTONIC)``
 around the controller's part of the sample.
 """
@@ -39,18 +40,20 @@ from numba.extending import intrinsic
 from dualarm.control._kernels import HEADER, dmc_ws_step, time_major, workspace_layout
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into, jacob0_into
 
-def _drop_stale_cache() -> None:
+def _drop_stale_cache(cache_dir: str | None) -> None:
     """Delete this module's numba cache when a kernel it calls has changed.
 
     numba keys a cached function on its own file only, so an edit of
     ``control/_kernels.py`` or ``robot/_kin_kernels.py`` would leave the
-    compiled loop running the old copies; a stamp of their sources catches it.
+    compiled loop running the old copies; a stamp of their sources, kept
+    in numba's cache directory for this module (``NUMBA_CACHE_DIR`` or
+    ``__pycache__``), catches it.  Runs at import, before any kernel loads.
     """
     here = Path(__file__).resolve()
     deps = (here.parents[1] / "control" / "_kernels.py", here.parents[1] / "robot" / "_kin_kernels.py")
     try:
         digest = hashlib.sha256(b"".join(p.read_bytes() for p in deps)).hexdigest()
-        cache = here.parent / "__pycache__"
+        cache = Path(cache_dir) if cache_dir else here.parent / "__pycache__"
         stamp = cache / "_fast_loop.deps"
         if stamp.is_file() and stamp.read_text() == digest:
             return
@@ -61,8 +64,6 @@ def _drop_stale_cache() -> None:
     except OSError:  # pragma: no cover - a read-only install: numba caches elsewhere
         pass
 
-
-_drop_stale_cache()
 
 # the monotonic clock for step times, called from compiled code by name (a ctypes
 # pointer would stop numba from caching the kernel): the symbol is registered
@@ -91,7 +92,7 @@ def _clock_ns(typingctx):  # pragma: no cover - compiled
 #: controller kinds of the kernel
 DMC_KIND, PID_KIND = 0, 1
 #: kernel status: ok, IK failed (sample in info), PID measurement not finite
-OK, IK_FAILED, BAD_MEASUREMENT = 0, 1, 2
+OK, IK_FAILED, BAD_MEASUREMENT, BAD_SHAPE = 0, 1, 2, 3
 
 
 @njit(cache=True, nogil=True)
@@ -242,7 +243,7 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
 
     sens_i = [every, latency_samples], sens_f = [max_range_m, orientation_noise_std_rad];
     est_i = [compensate_latency, use_filter, order], est_f = [filter_hz];
-    stats receives [acquired, dropped, out_of_range, estimator_updates];
+    stats receives [acquired, dropped, out_of_range, estimator_updates, controller steps];
     fail receives [sample, residual, x, y, z] when IK fails.  Returns a status.
     """
     n = reference.shape[0]
@@ -298,6 +299,7 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
     o_a, o_u, o_d, o_f, o_r, N, nu = ws_off[0], ws_off[1], ws_off[2], ws_off[3], ws_off[4], ws_off[5], ws_off[6]
     PN = P * ny
     snap_i = 0
+    nsteps = 0  # controller steps taken
 
     for k in range(n):
         fk_into(s_consts, s_jtype, q_s, T_st)
@@ -425,17 +427,20 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
                     ref[i, 3 + c] = v3[0] * R_task[0, c] + v3[1] * R_task[1, c] + v3[2] * R_task[2, c]
         t0 = now_ns()
         if kind == DMC_KIND:
-            dmc_ws_step(ws, ref, y)
+            if dmc_ws_step(ws, ref, y) != 0:
+                stats[0], stats[1], stats[2], stats[3], stats[4] = acquired, dropped, out_of_range, updates, nsteps
+                return BAD_SHAPE
             for c in range(ny):
                 u[c] = ws[o_u + c]
         else:
             # PID: pid_f = [kp | kiT | alpha | beta | du_max | u_min | u_max | aw] (ny each), anti-windup flag last
-            # pid_state = [integral | d | y_prev | u] (ny each), y_prev valid flag last
+            # pid_state = [integral | d | y_prev | u | e | du] (ny each), y_prev valid flag last
             for c in range(ny):
                 if not math.isfinite(y[c]):
                     fail[0] = k
+                    stats[0], stats[1], stats[2], stats[3], stats[4] = acquired, dropped, out_of_range, updates, nsteps
                     return BAD_MEASUREMENT
-            has_prev = pid_state[4 * ny] != 0.0
+            has_prev = pid_state[6 * ny] != 0.0
             for c in range(ny):
                 e = ref[0, c] - y[c]
                 yp = pid_state[2 * ny + c] if has_prev else y[c]
@@ -451,8 +456,11 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
                 pid_state[ny + c] = d
                 pid_state[2 * ny + c] = y[c]
                 pid_state[3 * ny + c] = uc
+                pid_state[4 * ny + c] = e
+                pid_state[5 * ny + c] = uc - u_prev
                 u[c] = uc
-            pid_state[4 * ny] = 1.0
+            pid_state[6 * ny] = 1.0
+        nsteps += 1
         step_time[k] = (now_ns() - t0) * 1e-9
         for c in range(ny):
             command[k, c] = u[c]
@@ -486,12 +494,12 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
             fail[2] = T_cmd[0, 3]
             fail[3] = T_cmd[1, 3]
             fail[4] = T_cmd[2, 3]
-            stats[0], stats[1], stats[2], stats[3] = acquired, dropped, out_of_range, updates
+            stats[0], stats[1], stats[2], stats[3], stats[4] = acquired, dropped, out_of_range, updates, nsteps
             return IK_FAILED
         q_s_cmd[k] = q_new
         servo_step(q_s, qd_s, q_new, phi, gam, vmax, amax, T)
         servo_step(q_m, qd_m, q_ff[k], phi, gam, vmax, amax, T)
-    stats[0], stats[1], stats[2], stats[3] = acquired, dropped, out_of_range, updates
+    stats[0], stats[1], stats[2], stats[3], stats[4] = acquired, dropped, out_of_range, updates, nsteps
     return OK
 
 
@@ -512,7 +520,9 @@ def _pid_arrays(pid, ny: int) -> tuple[np.ndarray, np.ndarray]:
         [pid.kp, pid._kiT, pid._alpha, pid._beta, pid.du_max, pid.u_min, pid.u_max, pid._aw, [1.0 if pid._anti_windup else 0.0]]
     )
     prev = pid._y_prev
-    state = np.concatenate([pid._integral, pid._d, np.zeros(ny) if prev is None else prev, pid._u, [0.0 if prev is None else 1.0]])
+    state = np.concatenate(
+        [pid._integral, pid._d, np.zeros(ny) if prev is None else prev, pid._u, pid._e, pid._du, [0.0 if prev is None else 1.0]]
+    )
     return np.ascontiguousarray(f, dtype=float), state
 
 
@@ -527,7 +537,8 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
     (m, rad, s), plus ``snapshots`` on return.
 
     Raises :class:`~dualarm.errors.UnreachableTarget` (the Python loop's
-    message) when the slave's IK fails, :class:`~dualarm.errors.ConfigError`
+    message: the same sample and target; the residual of a failed search may
+    differ in its digits, it is chaotic in the last bits) when the slave's IK fails, :class:`~dualarm.errors.ConfigError`
     for a non-finite PID measurement.
     """
     from dualarm.control import DMC
@@ -547,6 +558,11 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
     cfg = sensor.config
     compensate, filter_hz, order = estimator_cfg
     ws_off = np.zeros(7, dtype=np.int64)
+    # the Python loop's errors for a controller that does not fit the scenario, before the run
+    if isinstance(controller, DMC) and (controller.P != P or controller.ny != ny):
+        raise ConfigError(f"must have shape ({controller.P}, {controller.ny}), got ({P}, {ny})", "reference")
+    if not isinstance(controller, DMC) and controller.ny != ny:
+        raise ConfigError(f"must have {controller.ny} elements, got {ny}", "y_measured")
     if isinstance(controller, DMC):
         kind, ws = DMC_KIND, controller._ws
         lay = workspace_layout(controller.N, controller.ny, controller.nu, P)
@@ -559,7 +575,7 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
     n_snap = (K - 1) // snap_every + 1
     snap_free = np.zeros((n_snap, P * ny))
     snap_err = np.zeros((n_snap, P * ny))
-    stats = np.zeros(4, dtype=np.int64)
+    stats = np.zeros(5, dtype=np.int64)
     fail = np.zeros(5)
     c = np.ascontiguousarray
     status = run_kernel(
@@ -579,6 +595,19 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
         arrays["deviation"], arrays["R_actual"], arrays["R_desired"], arrays["q_m"], arrays["q_s"], arrays["q_s_cmd"],
         arrays["step_time"], snap_free, snap_err, snap_every, stats, fail,
     )
+    steps = int(stats[4])
+    # the controller's state as the Python loop leaves it, also when the run stops early
+    if kind == DMC_KIND:
+        controller.k += steps
+    else:
+        controller._integral = pid_state[:ny].copy()
+        controller._d = pid_state[ny : 2 * ny].copy()
+        if pid_state[6 * ny] != 0.0:
+            controller._y_prev = pid_state[2 * ny : 3 * ny].copy()
+        controller._u = pid_state[3 * ny : 4 * ny].copy()
+        controller._e = pid_state[4 * ny : 5 * ny].copy()
+        controller._du = pid_state[5 * ny : 6 * ny].copy()
+        controller.k += steps
     if status == IK_FAILED:
         k = int(fail[0])
         raise UnreachableTarget(
@@ -589,22 +618,14 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
         )
     if status == BAD_MEASUREMENT:
         raise ConfigError("must be finite", "y_measured")
+    if status == BAD_SHAPE:  # pragma: no cover - the shapes are checked before the run
+        raise ConfigError(f"must have shape ({controller.P}, {controller.ny}), got ({P}, {ny})", "reference")
+    snaps = {}
     if kind == DMC_KIND:
-        controller.k += K
-        snaps = {}
         for i in range(n_snap):
             err, free = time_major(snap_err[i], P, ny), time_major(snap_free[i], P, ny)
             snaps[i * snap_every] = (free + controller.A @ (controller.K @ err)).reshape(P, ny)[:, :3].copy()
-        arrays["snapshots"] = snaps
-    else:
-        controller._integral = pid_state[:ny].copy()
-        controller._d = pid_state[ny : 2 * ny].copy()
-        controller._y_prev = pid_state[2 * ny : 3 * ny].copy()
-        u_last = pid_state[3 * ny : 4 * ny].copy()
-        controller._du = u_last - arrays["command"][K - 2] if K > 1 else u_last - controller._u
-        controller._u = u_last
-        controller.k += K
-        arrays["snapshots"] = {}
+    arrays["snapshots"] = snaps
     return {"acquired": int(stats[0]), "dropped": int(stats[1]), "out_of_range": int(stats[2]), "estimator_updates": int(stats[3])}
 
 
@@ -663,3 +684,6 @@ def ik_path_kernel(consts, jtype, qlim, poses, q0, check_upto, min_manipulabilit
                 return 2, k, w
         out[k] = q
     return 0, poses.shape[0], 0.0
+
+
+_drop_stale_cache(getattr(getattr(run_kernel, "_cache", None), "cache_path", None))

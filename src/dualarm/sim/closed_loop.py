@@ -20,7 +20,9 @@ desired orientation of the next sample, straight to IK.
 from __future__ import annotations
 
 import math
+import threading
 import time
+from contextlib import contextmanager
 from functools import lru_cache
 
 import numpy as np
@@ -132,7 +134,11 @@ def _engine(engine: str, controller) -> str:
         _fast_loop = None
     ok = _fast_loop is not None and _fast_loop.supports(controller)
     if engine == "compiled" and not ok:
-        raise ConfigError(f"the compiled loop cannot run {type(controller).__name__} (DMC and PID only)", "engine")
+        raise ConfigError(
+            f"the compiled loop runs DMC on its compiled backend and PID, not {type(controller).__name__}"
+            + (" with backend='numpy'" if isinstance(controller, DMC) else ""),
+            "engine",
+        )
     return "compiled" if ok else "python"
 
 
@@ -300,10 +306,37 @@ def simulate(scenario, controllers: list[str] | None = None, engine: str = "auto
     closed loop's implementation (see :func:`run_loop`).  Returns a
     :class:`SimResult` whose ``metrics`` is the dict written to metrics.json.
     """
-    # every matrix here is small: BLAS threads only add latency (on a busy
-    # 2-core machine one LAPACK call took milliseconds instead of microseconds)
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_thread_blas():
         return _simulate(scenario, controllers, engine)
+
+
+_blas_lock = threading.Lock()
+_blas_users = 0
+_blas_limiter = None
+
+
+@contextmanager
+def single_thread_blas():
+    """BLAS on one thread while inside (re-entrant, and safe for overlapping calls from threads).
+
+    Every matrix here is small: BLAS threads only add latency (on a busy
+    2-core machine one 3x3 LAPACK call took milliseconds instead of
+    microseconds).  The first caller in sets the limit, the last one out
+    restores what was there.
+    """
+    global _blas_users, _blas_limiter
+    with _blas_lock:
+        if _blas_users == 0:
+            _blas_limiter = threadpool_limits(limits=1, user_api="blas")
+        _blas_users += 1
+    try:
+        yield
+    finally:
+        with _blas_lock:
+            _blas_users -= 1
+            if _blas_users == 0:
+                _blas_limiter.restore_original_limits()
+                _blas_limiter = None
 
 
 def _simulate(scenario, controllers, engine) -> SimResult:
@@ -311,6 +344,12 @@ def _simulate(scenario, controllers, engine) -> SimResult:
 
     names = list(controllers) if controllers is not None else list(scenario.run.controllers)
     outs = {nm: controller_outputs(nm, scenario) for nm in names}
+    if engine not in ENGINES:
+        raise ConfigError(f"must be one of {', '.join(ENGINES)}, got {engine!r}", "engine")
+    if engine == "compiled":  # before any work: which controllers the compiled loop cannot run
+        bad = [nm for nm in names if parse_controller(nm)[0] == "qdmc"]
+        if bad:
+            raise ConfigError(f"the compiled loop runs DMC and PID, not {', '.join(bad)}; use engine 'auto' or 'python'", "engine")
     if len(set(names)) != len(names):
         raise ConfigError("controllers must not repeat", "controller")
     cell = build_cell(scenario)

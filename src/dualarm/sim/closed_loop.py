@@ -123,10 +123,15 @@ def joint_move_matrix(cell: Cell, q, ny: int) -> np.ndarray:
 ENGINES = ("auto", "compiled", "python")
 
 
-def _engine(engine: str, controller) -> str:
+def _engine(engine: str, controller, cell: Cell) -> str:
     if engine not in ENGINES:
         raise ConfigError(f"must be one of {', '.join(ENGINES)}, got {engine!r}", "engine")
     if engine == "python":
+        return "python"
+    if not (cell.slave.fast and cell.master.fast):  # pragma: no cover - a toolbox without its C++ extension
+        # the compiled kinematics replicate the toolbox's C++ routines, not its Python IK
+        if engine == "compiled":
+            raise ConfigError("the compiled loop needs the Robotics Toolbox's compiled kinematics", "engine")
         return "python"
     try:
         from dualarm.sim import _fast_loop
@@ -150,7 +155,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     (:mod:`dualarm.sim._fast_loop`, DMC and PID; the tests hold the two
     equal to 1e-9); "auto" (default) compiles whenever the controller allows.
     """
-    use = _engine(engine, controller)
+    use = _engine(engine, controller, cell)
     K, T = cell.samples, cell.period_s
     P = cell.scenario.dmc.P
     pose = outputs == "pose"

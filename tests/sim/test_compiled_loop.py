@@ -34,6 +34,12 @@ def _short(name: str, samples: int, **sections):
     return sc.model_copy(update=upd)
 
 
+def _cell_and_model(sc):
+    """The scenario's cell and its identified (N, 3, 3) step response."""
+    cell = build_cell(sc)
+    return cell, identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+
+
 def _same_runs(a, b, atol=1e-9):
     for nm in a.runs:
         ra, rb = a.runs[nm], b.runs[nm]
@@ -96,8 +102,7 @@ def test_custom_dh_scenario_file_equals_the_python_loop():
 def test_unreachable_command_fails_alike_in_both_engines():
     """A controller that commands the torch out of reach: the same UnreachableTarget, at the same sample."""
     sc = _short("paper", 200, dmc={"R": 1e-4, "alpha": 0.0}, servo={"max_acceleration_rad_s2": 5.0})
-    cell = build_cell(sc)
-    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+    cell, a = _cell_and_model(sc)
     errs, ctrls = [], []
     for engine in ("python", "compiled"):
         ctrl = make_controller("dmc", cell, a)
@@ -117,8 +122,7 @@ def test_unreachable_command_fails_alike_in_both_engines():
 
 def test_engine_choice_is_checked():
     sc = _short("paper-limited", 50)
-    cell = build_cell(sc)
-    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+    cell, a = _cell_and_model(sc)
     qdmc = make_controller("qdmc", cell, a)
     with pytest.raises(ConfigError, match="engine"):
         run_loop(cell, qdmc, "qdmc", 0, engine="compiled")
@@ -219,8 +223,7 @@ def test_compiled_ik_path_names_the_failing_sample_as_the_reference_does():
 
 def test_pid_state_after_a_compiled_run_is_the_python_loops():
     sc = _short("paper", 300)
-    cell = build_cell(sc)
-    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+    cell, a = _cell_and_model(sc)
     pids = []
     for engine in ("python", "compiled"):
         pid = make_controller("pid", cell, a)
@@ -235,8 +238,7 @@ def test_a_controller_that_does_not_fit_the_scenario_fails_alike():
     from dualarm.control import DMC
 
     sc = _short("paper", 100)
-    cell = build_cell(sc)
-    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
+    cell, a = _cell_and_model(sc)
     msgs = []
     for engine in ("python", "compiled"):
         with pytest.raises(ConfigError) as ei:

@@ -279,6 +279,33 @@ def _add(S, L, V, W, side, inW, na, j, sj, lamj, n):  # pragma: no cover - compi
     return sing
 
 
+
+@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
+def _blocking(lam, lst, side, n, towards):  # pragma: no cover - compiled
+    """The first inequality multiplier among slots 0..n-1 to reach zero along the step, and the step.
+
+    ``towards``: the step goes from lam to lst (ratio -lam / (lst - lam));
+    else lst is a direction (ratio -lam / lst).  Only multipliers moving the
+    wrong way for their side count.  Returns (slot or -1, step).
+    """
+    rm = -1
+    amin = 1e300
+    for i in range(n):
+        si = side[i]
+        if si == 1:
+            if lst[i] > -DUAL_TOL:
+                continue
+        elif si == -1:
+            if lst[i] < DUAL_TOL:
+                continue
+        else:
+            continue
+        a = -lam[i] / (lst[i] - lam[i]) if towards else -lam[i] / lst[i]
+        if a < amin:
+            amin = a
+            rm = i
+    return rm, amin
+
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
 def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V, IW, y, iter_limit):  # pragma: no cover
     """Solve one QP from the working set stored in IW (warm start); see the module docstring.
@@ -334,22 +361,7 @@ def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V,
                 lst[i] = xl[i] / D[i]
             _backsolve(L, lst, na)
             # blocking multiplier on the way from lam to lam*
-            rm = -1
-            amin = 1e300
-            for i in range(na):
-                si = side[i]
-                if si == 1:
-                    if lst[i] > -DUAL_TOL:
-                        continue
-                elif si == -1:
-                    if lst[i] < DUAL_TOL:
-                        continue
-                else:
-                    continue
-                a = -lam[i] / (lst[i] - lam[i])
-                if a < amin:
-                    amin = a
-                    rm = i
+            rm, amin = _blocking(lam, lst, side, na, True)
             if rm < 0:
                 # dual feasible: the primal point of lam*, and its most violated row
                 yy = yu
@@ -415,22 +427,7 @@ def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V,
                     lst[i] = -lst[i]
             for i in range(sing + 1, na):
                 lst[i] = 0.0
-            rm = -1
-            amin = 1e300
-            for i in range(sing + 1):
-                si = side[i]
-                if si == 1:
-                    if lst[i] > -DUAL_TOL:
-                        continue
-                elif si == -1:
-                    if lst[i] < DUAL_TOL:
-                        continue
-                else:
-                    continue
-                a = -lam[i] / lst[i]
-                if a < amin:
-                    amin = a
-                    rm = i
+            rm, amin = _blocking(lam, lst, side, sing + 1, False)
             if rm < 0:
                 status = INFEASIBLE
                 break

@@ -27,12 +27,12 @@ from __future__ import annotations
 import numpy as np
 
 from dualarm.control._kernels import HAVE_NUMBA, dmc_workspace, dmc_ws_step, time_major, workspace_layout
+from dualarm.errors import ConfigError
 
 try:  # the optional C extension (setup.py); the numba kernel does the same arithmetic
     from dualarm.control._cdmc import step as _c_step
 except ImportError:  # pragma: no cover - built by every install with a C compiler
     _c_step = None
-from dualarm.errors import ConfigError
 
 
 def as_step_model(step_response) -> tuple[np.ndarray, bool]:

@@ -191,28 +191,23 @@ def log_so3_into(R, out):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def servo_step(q, qd, u, phi, gam, vmax, amax, T):  # pragma: no cover - compiled
-    """One period of :meth:`dualarm.robot.servo.JointServo.step`, in place on q and qd."""
-    n = q.shape[0]
-    qn = np.empty(n)
-    vn = np.empty(n)
-    acc = np.empty(n)
-    lim_any = False
-    for i in range(n):
-        qn[i] = phi[i, 0, 0] * q[i] + phi[i, 0, 1] * qd[i] + gam[i, 0] * u[i]
-        vn[i] = phi[i, 1, 0] * q[i] + phi[i, 1, 1] * qd[i] + gam[i, 1] * u[i]
-        acc[i] = (vn[i] - qd[i]) / T
-        if abs(acc[i]) > amax[i] or abs(vn[i]) > vmax[i]:
-            lim_any = True
-    if lim_any:
-        for i in range(n):
-            if abs(acc[i]) > amax[i] or abs(vn[i]) > vmax[i]:
-                a = min(max(acc[i], -amax[i]), amax[i])
-                v = min(max(qd[i] + a * T, -vmax[i]), vmax[i])
-                qn[i] = q[i] + 0.5 * (qd[i] + v) * T
-                vn[i] = v
-    for i in range(n):
-        q[i] = qn[i]
-        qd[i] = vn[i]
+    """One period of :meth:`dualarm.robot.servo.JointServo.step`, in place on q and qd.
+
+    The limits act joint by joint (a limited joint takes the clipped
+    acceleration, the others the exact step), so one pass without
+    temporaries does it.
+    """
+    for i in range(q.shape[0]):
+        qn = phi[i, 0, 0] * q[i] + phi[i, 0, 1] * qd[i] + gam[i, 0] * u[i]
+        vn = phi[i, 1, 0] * q[i] + phi[i, 1, 1] * qd[i] + gam[i, 1] * u[i]
+        acc = (vn - qd[i]) / T
+        if abs(acc) > amax[i] or abs(vn) > vmax[i]:
+            a = min(max(acc, -amax[i]), amax[i])
+            v = min(max(qd[i] + a * T, -vmax[i]), vmax[i])
+            qn = q[i] + 0.5 * (qd[i] + v) * T
+            vn = v
+        q[i] = qn
+        qd[i] = vn
 
 
 @njit(cache=True, nogil=True)

@@ -123,9 +123,13 @@ def joint_move_matrix(cell: Cell, q, ny: int) -> np.ndarray:
 ENGINES = ("auto", "compiled", "python")
 
 
-def _engine(engine: str, controller, cell: Cell) -> str:
+def _check_engine(engine: str) -> None:
     if engine not in ENGINES:
         raise ConfigError(f"must be one of {', '.join(ENGINES)}, got {engine!r}", "engine")
+
+
+def _engine(engine: str, controller, cell: Cell) -> str:
+    _check_engine(engine)
     if engine == "python":
         return "python"
     if not (cell.slave.fast and cell.master.fast):  # pragma: no cover - a toolbox without its C++ extension
@@ -349,8 +353,7 @@ def _simulate(scenario, controllers, engine) -> SimResult:
 
     names = list(controllers) if controllers is not None else list(scenario.run.controllers)
     outs = {nm: controller_outputs(nm, scenario) for nm in names}
-    if engine not in ENGINES:
-        raise ConfigError(f"must be one of {', '.join(ENGINES)}, got {engine!r}", "engine")
+    _check_engine(engine)
     if engine == "compiled":  # before any work: which controllers the compiled loop cannot run
         bad = [nm for nm in names if parse_controller(nm)[0] == "qdmc"]
         if bad:

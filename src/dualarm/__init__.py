@@ -11,7 +11,7 @@ Units are SI everywhere inside the library (m, rad, s).
 
 from __future__ import annotations
 
-from dualarm.errors import ConfigError, DualArmError, InfeasibleProblem, SensorFault, UnreachableTarget
+from dualarm.errors import ConfigError, DualArmError, InfeasibleProblem, MeasurementError, SensorFault, UnreachableTarget
 
 __version__ = "0.1.0"
 
@@ -19,6 +19,7 @@ __all__ = [
     "ConfigError",
     "DualArmError",
     "InfeasibleProblem",
+    "MeasurementError",
     "SensorFault",
     "UnreachableTarget",
     "load_scenario",
@@ -39,3 +40,8 @@ def __getattr__(name: str):
 
         return simulate
     raise AttributeError(f"module 'dualarm' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    # the lazy entry points are part of the package's surface: show them
+    return sorted(set(globals()) | set(__all__))

@@ -110,17 +110,21 @@ def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
     after = run.t_s >= transient_s - 1e-12
     after[0] = False
     d = np.linalg.norm(run.error[after], axis=1)
+    if d.size == 0:  # a run that stopped before its transient ended
+        d = np.array([np.nan])
     st = run.step_time_s * 1e6
+    if st.size == 0:
+        st = np.array([np.nan])
     pred = run.predicted[1:] - run.actual[1:]
     has_pred = np.all(np.isfinite(pred))
     out = {
         "axes": axes,
-        "relative_position_error": {"rms": float(np.sqrt(np.mean(d**2))) / unit_m, "max": float(d.max()) / unit_m},
-        "relative_position_error_mm": {"rms": float(np.sqrt(np.mean(d**2))) * 1e3, "max": float(d.max()) * 1e3},
+        "relative_position_error": {"rms": _f(np.sqrt(np.mean(d**2)) / unit_m), "max": _f(d.max() / unit_m)},
+        "relative_position_error_mm": {"rms": _f(np.sqrt(np.mean(d**2)) * 1e3), "max": _f(d.max() * 1e3)},
         "step_time_us": {
-            "median": float(np.median(st)),
-            "p99": float(np.percentile(st, 99)),
-            "max": float(st.max()),
+            "median": _f(np.median(st)),
+            "p99": _f(np.percentile(st, 99)),
+            "max": _f(st.max()),
         },
         "master_deviation_from_plan_mm": {
             "max": float(np.linalg.norm(run.master_actual - run.master_planned, axis=1).max()) * 1e3
@@ -130,11 +134,13 @@ def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
         "outputs": run.outputs,
     }
     if run.orientation_error_rad is not None:
-        od = np.degrees(run.orientation_error_rad[after])
-        out["orientation_error_deg"] = {"rms": float(np.sqrt(np.mean(od**2))), "max": float(od.max())}
+        od = np.degrees(run.orientation_error_rad[after]) if after.any() else np.array([np.nan])
+        out["orientation_error_deg"] = {"rms": _f(np.sqrt(np.mean(od**2))), "max": _f(od.max())}
     if scenario is not None:
         out["limits"] = limit_metrics(run, scenario)
-    if has_pred:
+    if run.failure is not None:
+        out["failure"] = dict(run.failure)
+    if has_pred and after[1:].any():
         out["one_step_prediction_error_mm"] = {
             "rms": float(np.sqrt(np.mean(np.sum(pred[after[1:]] ** 2, axis=1)))) * 1e3,
         }
@@ -158,11 +164,16 @@ def compute_metrics(result) -> dict:
             "overshoot": "fraction of the initial step",
             "orientation": "deg",
         },
-        "samples": int(len(next(iter(result.runs.values())).t_s) - 1),
+        "samples": int(max(len(r.t_s) for r in result.runs.values()) - 1),
         "period_s": float(sc.timing.period_s),
         "transient_s": float(tr),
         "controllers": controllers,
     }
+    failures = [r.failure for r in result.runs.values() if r.failure is not None]
+    out["status"] = "failed" if failures else "ok"
+    if failures:
+        out["error"] = failures[0]["error"]
+    out["warnings"] = run_warnings(result, controllers, tr)
     if sc.path.kind != "paper":
         out["seam"] = {"kind": sc.path.kind, "start_ramp_s": tr}
         return out
@@ -179,11 +190,72 @@ def compute_metrics(result) -> dict:
     return out
 
 
+#: the laser must see its target in at least this fraction of its acquisitions
+MIN_SEEN_FRACTION = 0.9
+#: a command faster than this many times the path's speed is noise fed through
+MAX_COMMAND_SPEED_RATIO = 10.0
+
+
+def run_warnings(result, controllers: dict, transient_s: float) -> list[str]:
+    """One line per silent failure of a run (see README, "Warnings").
+
+    - the laser saw the target in less than 90 % of its acquisitions (out of
+      range, dropouts, non-finite frames): the slave tracked blind;
+    - the controller's step time p99 exceeded the control period (not real time);
+    - after the transient, the command moved faster than 10 x the master
+      path's top speed (noise fed through);
+    - a QP fell back to the clipped unconstrained move.
+    """
+    sc = result.scenario
+    T = float(sc.timing.period_s)
+    out: list[str] = []
+    cell = getattr(result, "cell", None)
+    path_speed = None
+    if cell is not None and len(cell.master_plan) > 1:
+        path_speed = float(np.linalg.norm(np.diff(cell.master_plan[:, :3, 3], axis=0), axis=1).max()) / T
+    for name, run in result.runs.items():
+        m = controllers[name]
+        s = run.sensor_stats
+        acq = int(s.get("acquired", 0))
+        if acq:
+            seen = acq - int(s.get("out_of_range", 0)) - int(s.get("dropped", 0))
+            if seen < MIN_SEEN_FRACTION * acq:
+                why = []
+                if s.get("out_of_range"):
+                    why.append(f"{s['out_of_range']} out of range")
+                if s.get("dropped"):
+                    why.append(f"{s['dropped']} dropped")
+                out.append(
+                    f"{name}: the laser saw the target in {100.0 * seen / acq:.1f} % of its {acq} samples "
+                    f"({', '.join(why)}): the slave tracked blind"
+                )
+        p99 = m["step_time_us"]["p99"]
+        if p99 is not None and p99 > T * 1e6:
+            out.append(
+                f"{name}: controller step time p99 {p99:.0f} us exceeds the control period {T * 1e6:.0f} us: not real time"
+            )
+        cmd = run.command[:-1] if run.failure is None else run.command
+        after = run.t_s[: len(cmd)] >= transient_s - 1e-12
+        if path_speed and path_speed > 0 and after.sum() > 1:
+            v = np.linalg.norm(np.diff(cmd[after], axis=0), axis=1) / T
+            if v.size and float(v.max()) > MAX_COMMAND_SPEED_RATIO * path_speed:
+                out.append(
+                    f"{name}: command speed {float(v.max()) * 1e3:.0f} mm/s exceeds 10 x the path's "
+                    f"{path_speed * 1e3:.1f} mm/s (noise fed through?): set or lower sensor.deviation_filter_hz"
+                )
+        fb = int(run.controller_stats.get("qp_fallbacks", 0) or 0)
+        if fb:
+            solves = int(run.controller_stats.get("qp_solves", 0) or 0)
+            out.append(f"{name}: the QP fell back to the clipped unconstrained move in {fb} of {solves} samples")
+    return out
+
+
 def without_timing(metrics: dict) -> dict:
-    """A deep copy of ``metrics`` without the wall-clock figures, which vary from run to run."""
+    """A deep copy of ``metrics`` without the wall-clock figures (and the warnings, which include them)."""
     import json
 
     out = json.loads(json.dumps(metrics))
+    out.pop("warnings", None)  # the real-time warning depends on the machine's speed
     for c in out["controllers"].values():
         c.pop("step_time_us", None)
     return out

@@ -603,14 +603,6 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
         controller._e = pid_state[4 * ny : 5 * ny].copy()
         controller._du = pid_state[5 * ny : 6 * ny].copy()
         controller.k += steps
-    if status == IK_FAILED:
-        k = int(fail[0])
-        raise UnreachableTarget(
-            f"{cell.slave.name}: no IK solution within joint limits for target position "
-            f"{np.round(fail[2:5], 4).tolist()} m (residual {fail[1]:.2e}) at sample {k} (t={k * T:.3f} s)",
-            k,
-            k * T,
-        )
     if status == BAD_MEASUREMENT:
         raise ConfigError("must be finite", "y_measured")
     if status == BAD_SHAPE:  # pragma: no cover - the shapes are checked before the run
@@ -621,7 +613,17 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
             err, free = time_major(snap_err[i], P, ny), time_major(snap_free[i], P, ny)
             snaps[i * snap_every] = (free + controller.A @ (controller.K @ err)).reshape(P, ny)[:, :3].copy()
     arrays["snapshots"] = snaps
-    return {"acquired": int(stats[0]), "dropped": int(stats[1]), "out_of_range": int(stats[2]), "estimator_updates": int(stats[3])}
+    sensor_stats = {"acquired": int(stats[0]), "dropped": int(stats[1]), "out_of_range": int(stats[2]), "estimator_updates": int(stats[3])}
+    arrays["sensor_stats"] = sensor_stats  # also when the run stops early (below)
+    if status == IK_FAILED:
+        k = int(fail[0])
+        raise UnreachableTarget(
+            f"{cell.slave.name}: no IK solution within joint limits for target position "
+            f"{np.round(fail[2:5], 4).tolist()} m (residual {fail[1]:.2e}) at sample {k} (t={k * T:.3f} s)",
+            k,
+            k * T,
+        )
+    return sensor_stats
 
 
 @njit(cache=True, nogil=True)

@@ -32,7 +32,7 @@ from dualarm.control import DMC, PID, QDMC, tune_pid
 from dualarm.coordination.estimator import MasterEndEstimator
 from dualarm.coordination.frames import exp_so3, log_so3, rotation_angle
 from dualarm.coordination.sensor import LaserSensor
-from dualarm.errors import ConfigError
+from dualarm.errors import ConfigError, UnreachableTarget
 from dualarm.sim.cell import Cell, build_cell
 from dualarm.sim.identify import identify_step_response
 from dualarm.sim.result import ControllerRun, SimResult
@@ -186,6 +186,8 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     uses_G = isinstance(controller, QDMC) and controller._G is not None
 
     n = K + 1
+    n_ok = n  # rows recorded: all, or up to the sample whose command could not be reached
+    failure: UnreachableTarget | None = None
     reference = np.empty((n, 3))
     actual = np.empty((n, 3))
     predicted = np.full((n, ny), np.nan)
@@ -222,8 +224,13 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
             "q_m": q_m, "q_s": q_s, "q_s_cmd": q_s_cmd, "step_time": step_time, "snap_every": SNAPSHOT_EVERY,
         }
         est = (sn.compensate_latency, sn.deviation_filter_hz or None, sn.deviation_filter_order)
-        sensor_stats = run_compiled(cell, controller, outputs, sensor, est, arrays)
-        snapshots = arrays["snapshots"]
+        try:
+            sensor_stats = run_compiled(cell, controller, outputs, sensor, est, arrays)
+        except UnreachableTarget as exc:
+            failure = exc
+            n_ok = int(exc.sample) if exc.sample is not None else 1
+            sensor_stats = dict(arrays.get("sensor_stats", {}))
+        snapshots = arrays.get("snapshots", {})
     for k in range(n if use == "python" else 0):
         T_st = slave.tool_pose()
         T_me = master.tool_pose()
@@ -269,7 +276,11 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         # position outputs: the desired orientation of the next sample, open loop
         T_cmd[:3, :3] = exp_so3(R_task @ u[3:]) @ R0 if pose else dev_R @ R_st_plan[k + 1]
         T_cmd[:3, 3] = cell.task_to_world(u[:3])
-        q_s_cmd[k] = slave.solve(T_cmd, sample=k + 1, period_s=T)
+        try:
+            q_s_cmd[k] = slave.solve(T_cmd, sample=k + 1, period_s=T)
+        except UnreachableTarget as exc:
+            failure, n_ok = exc, k + 1
+            break
         slave.command_joints(q_s_cmd[k])
         master.command_joints(q_ff[k])
 
@@ -283,28 +294,72 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     extra = {}
     if isinstance(controller, QDMC):
         extra = {"qp_solves": controller.solves, "qp_fallbacks": controller.fallbacks}
+    failed = None
+    if failure is not None:
+        # keep what was recorded up to the failed command: rows 0..k (k = n_ok - 1);
+        # the joint command of row k is the one IK could not find
+        q_s_cmd[n_ok - 1] = q_s_cmd[n_ok - 2] if n_ok > 1 else q_s[0]
+        failed = failure_report(failure, name, command[:n_ok], cell)
+        snapshots = {k: v for k, v in snapshots.items() if k < n_ok}
+    m = n_ok
     return ControllerRun(
         controller=name,
-        t_s=np.arange(n) * T,
-        reference=reference,
-        planned_reference=cell.ref_task[:n].copy(),
-        actual=actual,
-        predicted=predicted[:, :3].copy(),
-        command=command[:, :3].copy(),
-        master_actual=master_actual,
-        master_planned=to_task(p_me_plan[:n]),
-        deviation_estimate=deviation,
-        q_master=q_m,
-        q_slave=q_s,
-        step_time_s=step_time,
+        t_s=np.arange(m) * T,
+        reference=reference[:m],
+        planned_reference=cell.ref_task[:m].copy(),
+        actual=actual[:m],
+        predicted=predicted[:m, :3].copy(),
+        command=command[:m, :3].copy(),
+        master_actual=master_actual[:m],
+        master_planned=to_task(p_me_plan[:m]),
+        deviation_estimate=deviation[:m],
+        q_master=q_m[:m],
+        q_slave=q_s[:m],
+        step_time_s=step_time[: min(m, K)],
         prediction_snapshots=snapshots,
         sensor_stats=sensor_stats,
         outputs=outputs,
-        orientation_error_rad=rotation_angle(R_actual, R_desired),
-        command_full=command,
-        q_slave_command=q_s_cmd,
+        orientation_error_rad=rotation_angle(R_actual[:m], R_desired[:m]),
+        command_full=command[:m],
+        q_slave_command=q_s_cmd[:m],
         controller_stats=extra,
+        failure=failed,
+        R_actual=R_actual[:m],
+        R_desired=R_desired[:m],
     )
+
+
+def failure_report(exc: UnreachableTarget, name: str, command: np.ndarray, cell: Cell) -> dict:
+    """What went wrong when a controller's command could not be reached, and the likely cause.
+
+    ``command``: the Cartesian commands u(0..k) (task frame, m; rotation
+    vector, rad) up to the failed one.  The cause is the command's last jump
+    compared with the path's own speed, or else the slave's IK (a joint limit
+    or a singularity near the current posture).
+    """
+    T = cell.period_s
+    k = int(exc.sample) if exc.sample is not None else len(command)
+    plan = cell.master_plan[:, :3, 3]
+    path_step_m = float(np.linalg.norm(np.diff(plan, axis=0), axis=1).max()) if len(plan) > 1 else 0.0
+    moves = np.linalg.norm(np.diff(command[:, :3], axis=0), axis=1)
+    at = int(np.argmax(moves)) + 1 if moves.size else 0
+    jump_m = float(moves.max()) if moves.size else 0.0
+    if jump_m > max(10 * path_step_m, 1e-3):
+        cause = (
+            f"the command jumped {jump_m * 1e3:.1f} mm in one sample (at sample {at}; the path moves at most "
+            f"{path_step_m * 1e3:.2f} mm a sample): increase dmc.R or dmc.alpha, or use qdmc with limits"
+        )
+    else:
+        cause = "the slave's IK found no solution near its posture (a joint limit or a singularity on the way)"
+    msg = f"{name}: {exc}; likely cause: {cause}"
+    return {
+        "controller": name,
+        "error": msg,
+        "sample": k,
+        "time_s": k * T,
+        "command_jump_mm": jump_m * 1e3,
+        "cause": cause,
+    }
 
 
 def simulate(scenario, controllers: list[str] | None = None, engine: str = "auto") -> SimResult:
@@ -390,4 +445,11 @@ def _simulate(scenario, controllers, engine) -> SimResult:
         transient_s=cell.transient_s,
     )
     result.metrics = compute_metrics(result)
+    failures = [r.failure for r in runs.values() if r.failure is not None]
+    if failures:
+        # the results up to the failure travel with the error, so that they can be written and looked at
+        first = failures[0]
+        exc = UnreachableTarget(first["error"], first["sample"], first["time_s"])
+        exc.result = result
+        raise exc
     return result

@@ -35,6 +35,11 @@ class ControllerRun:
     command_full: np.ndarray | None = None       # (K+1, ny) the whole command (position; rotation vector)
     q_slave_command: np.ndarray | None = None    # (K+1, 6) joint commands of the slave (IK solutions, rad)
     controller_stats: dict = field(default_factory=dict)  # e.g. QP solves and fallbacks
+    R_actual: np.ndarray | None = None           # (K+1, 3, 3) torch orientation (world frame)
+    R_desired: np.ndarray | None = None          # (K+1, 3, 3) desired torch orientation (world frame)
+    #: None, or why the run stopped early (the arrays then end at the failed sample):
+    #: {"controller", "error", "sample", "time_s", "command_jump_mm", "cause"}
+    failure: dict | None = None
 
     @property
     def error(self) -> np.ndarray:
@@ -57,4 +62,17 @@ class SimResult:
     transient_s: float | None = None  # metrics "after the transient" start here (s)
 
     def __getitem__(self, name: str) -> ControllerRun:
-        return self.runs[name]
+        try:
+            return self.runs[name]
+        except KeyError:
+            raise KeyError(f"no run of controller {name!r}; this result has {', '.join(map(repr, self.runs))}") from None
+
+    @property
+    def failed(self) -> bool:
+        """True if any controller's run stopped early (see :attr:`ControllerRun.failure`)."""
+        return any(r.failure is not None for r in self.runs.values())
+
+    @property
+    def warnings(self) -> list[str]:
+        """One line per silent failure found in the run (also in ``metrics["warnings"]``)."""
+        return list(self.metrics.get("warnings", []))

@@ -47,6 +47,37 @@ class InfeasibleProblem(DualArmError):
     exit_code = 3
 
 
+class MeasurementError(DualArmError, ValueError):
+    """A controller was given a measurement or reference that is not finite (NaN or inf).
+
+    ``argument`` names the argument (``"y_measured"`` or ``"reference"``);
+    the message names the element, e.g. ``y_measured[2] is nan``.  The
+    controller refused the sample before touching its state: the next good
+    sample continues as if the bad one had never been offered.
+    """
+
+    exit_code = 3
+
+    def __init__(self, message: str, argument: str | None = None):
+        self.argument = argument
+        super().__init__(message)
+
+    @classmethod
+    def check(cls, argument: str, values) -> None:
+        """Raise for the first element of ``values`` (an array or scalar) that is not finite.
+
+        The index is the element's in the shape given, e.g. ``reference[13, 1] is inf``.
+        """
+        import numpy as np  # here, not at the top: `import dualarm` stays light
+
+        a = np.asarray(values, dtype=float)
+        if np.isfinite(a).all():
+            return
+        idx = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+        where = f"[{', '.join(map(str, idx))}]" if idx else ""
+        raise cls(f"{argument}{where} is {float(a[idx])!r}", argument)
+
+
 class SensorFault(DualArmError):
     """The laser sensor delivered no usable measurement when one was required."""
 

@@ -184,3 +184,87 @@ def test_exactly_one_mode_is_required(tmp_path, capsys):
     assert ei.value.code == 2
     assert "not allowed" in capsys.readouterr().err
     assert listing(tmp_path) == []
+
+
+# ----------------------------------------------------------------- repeats, warnings, --strict
+def repeated_csv(tmp_path, k=3, m=11, seed=3) -> Path:
+    """k points, each recorded m times (touch error 0.2 mm drawn once per point, 0.02 mm jitter per row)."""
+    from dualarm.coordination.calibration import simulate_points, write_points_csv
+
+    H = transform(TRUTH_XYZ, np.radians(TRUTH_RPY))
+    rng = np.random.default_rng(seed)
+    p_mb, p_sb, _ = simulate_points(H, k, 0.0, seed=seed)
+    pm = np.repeat(p_mb + rng.normal(0, 2e-4, p_mb.shape), m, 0) + rng.normal(0, 2e-5, (k * m, 3))
+    ps = np.repeat(p_sb + rng.normal(0, 2e-4, p_sb.shape), m, 0) + rng.normal(0, 2e-5, (k * m, 3))
+    f = tmp_path / "rep.csv"
+    write_points_csv(f, pm, ps)
+    return f
+
+
+def test_repeated_points_human_report_counts_distinct_points_and_warns_on_stderr(tmp_path, capsys):
+    f = repeated_csv(tmp_path)
+    assert cli(f) == 0
+    cap = capsys.readouterr()
+    assert "33 rows, 3 distinct points used" in cap.out
+    assert "warning" not in cap.out
+    lines = cap.err.splitlines()
+    assert lines and all(line.startswith("dualarm: warning: ") for line in lines)
+    assert any("only 3 distinct points used (33 rows" in line for line in lines)
+
+
+def test_repeated_points_json_warnings_and_strict_exit_4(tmp_path, capsys):
+    f = repeated_csv(tmp_path)
+    out = tmp_path / "cal.toml"
+    assert cli(f, "--json", "--strict", "--out", out) == 4
+    cap = capsys.readouterr()
+    d = json.loads(cap.out)  # the results are still printed ...
+    assert d["rows"] == d["points"] == 33 and d["distinct_points"] == 3 and d["inliers"] == 33
+    assert d["point_ids"] == [i // 11 for i in range(33)]
+    assert any("only 3 distinct points" in w for w in d["warnings"])
+    # ... and written, with the warnings in the fragment's comments
+    text = out.read_text(encoding="utf-8")
+    assert "(3 distinct points)" in text and "# warning: only 3 distinct points" in text
+    assert tomllib.loads(text)["frames"]["master_base_to_slave_base"]["xyz_m"] == d["translation_m"]
+    err = cap.err.splitlines()
+    assert [line for line in err if line.startswith("dualarm: warning: ")] == [f"dualarm: warning: {w}" for w in d["warnings"]]
+    assert err[-1] == f"dualarm: error: {len(d['warnings'])} warning(s) and --strict"
+    # the uncertainty is of the size of a 3-point fit's error (~1-2 mm), not of 33 rows' (~0.1 mm)
+    assert d["translation_uncertainty_mm"] > 0.5
+    cov = np.array(d["covariance"])
+    assert cov.shape == (6, 6) and np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_strict_without_warnings_exits_0(tmp_path, capsys):
+    f, _ = simulate(tmp_path, capsys, "--seed", 4)
+    assert cli(f, "--strict") == 0
+    cap = capsys.readouterr()
+    assert cap.err == "" and "20 rows, 20 distinct points used" in cap.out
+
+
+@pytest.mark.parametrize(
+    ("argv", "needles"),
+    [
+        (["--repeat-mm", "-1"], ["--repeat-mm", "non-negative"]),
+        (["--repeat-mm", "nan"], ["--repeat-mm"]),
+    ],
+)
+def test_bad_repeat_radius(tmp_path, capsys, argv, needles):
+    f, _ = simulate(tmp_path, capsys)
+    assert_one_line_error(capsys, cli(f, *argv), *needles)
+
+
+def test_calibrate_only_flags_refused_with_simulate(tmp_path, capsys):
+    for flag in (["--strict"], ["--repeat-mm", "2"]):
+        rc = cli("--simulate", tmp_path / "sim.csv", *flag)
+        assert_one_line_error(capsys, rc, flag[0], "only applies to calibrating a point file")
+    assert listing(tmp_path) == []
+
+
+def test_repeat_mm_zero_counts_every_row(tmp_path, capsys):
+    f = repeated_csv(tmp_path, k=6, m=2)
+    assert cli(f, "--json", "--repeat-mm", 0) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["rows"] == 12 and d["distinct_points"] == 12 and d["repeat_radius_m"] == 0.0
+    assert cli(f, "--json") == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["distinct_points"] == 6 and d["repeat_radius_m"] >= 1e-3

@@ -2,7 +2,8 @@
 
 Two modes, exactly one per call::
 
-    dualarm calibrate POINTS.csv [--threshold-mm X] [--bootstrap N] [--seed N] [--json] [--out FILE.toml]
+    dualarm calibrate POINTS.csv [--threshold-mm X] [--repeat-mm X] [--bootstrap N] [--seed N] [--json]
+                      [--out FILE.toml] [--strict]
     dualarm calibrate --simulate OUT.csv [--points N] [--noise-mm X] [--outliers K] [--outlier-mm X]
                       [--seed N] [--truth-xyz-m X Y Z] [--truth-rpy-deg R P Y] [--json]
 
@@ -10,12 +11,16 @@ The first reads touched point pairs (see :mod:`dualarm.coordination.calibration`
 for the file format), fits ``H_mb_sb`` (master base <- slave base) with
 outlier rejection and prints a report (or, ``--json``, only a JSON object);
 ``--out`` writes the ``[frames.master_base_to_slave_base]`` TOML fragment for
-a scenario.  The second writes a synthetic point file from a known transform
+a scenario.  Warnings about the data (fewer than 6 distinct points, points
+near a line, many outliers) are one line each on stderr (``dualarm: warning:
+...``) and, with ``--json``, also under ``"warnings"``; ``--strict`` makes them
+exit code 4 (the results are still printed and written).  The second writes a synthetic point file from a known transform
 and prints that truth, so the loop can be tried without a robot cell.
 
 A thin shell like :mod:`dualarm.cli`: input errors end with one line
 ``dualarm: error: ...`` on stderr and exit code 2, and nothing is written
-(files are written through a temporary file and ``os.replace``).
+(files are written through a temporary file and ``os.replace``).  Exit codes:
+0 done, 2 bad input, 4 warnings under ``--strict``.
 """
 
 from __future__ import annotations
@@ -34,7 +39,10 @@ DEFAULT_TRUTH_XYZ_M = (1.2, -0.3, 0.02)
 DEFAULT_TRUTH_RPY_DEG = (1.5, -2.0, 177.0)
 
 _SIMULATE_ONLY = ("points_n", "noise_mm", "outliers", "outlier_mm", "truth_xyz_m", "truth_rpy_deg")
-_CALIBRATE_ONLY = ("threshold_mm", "out", "bootstrap")
+_CALIBRATE_ONLY = ("threshold_mm", "repeat_mm", "out", "bootstrap", "strict")
+
+#: exit code of a calibration with warnings under --strict
+EXIT_WARNINGS = 4
 _FLAG = {
     "points_n": "--points",
     "noise_mm": "--noise-mm",
@@ -45,6 +53,8 @@ _FLAG = {
     "threshold_mm": "--threshold-mm",
     "out": "--out",
     "bootstrap": "--bootstrap",
+    "repeat_mm": "--repeat-mm",
+    "strict": "--strict",
 }
 
 
@@ -61,7 +71,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
             "Coordination calibration (eq. 2): from points touched with both robots' tools and recorded in "
             "both base frames (a CSV with columns x_mb,y_mb,z_mb,x_sb,y_sb,z_sb in metres), fit the rigid "
             "transform H_mb_sb (master base <- slave base) with RANSAC outlier rejection and print it with "
-            "the per-point residuals and bootstrap uncertainties.  With --simulate, write such a CSV from a "
+            "the per-point residuals and uncertainties (from the distinct points: repeated touches of one point "
+            "count once).  Exit codes: 0 done, 2 bad input, 4 warnings under --strict.  With --simulate, write such a CSV from a "
             "known transform instead, to try the loop without a cell."
         ),
     )
@@ -75,8 +86,27 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="X",
         help="inlier threshold on a point's residual (mm); default max(5 x robust noise estimate, 0.1 mm)",
     )
-    g.add_argument("--bootstrap", type=int, metavar="N", help="bootstrap resamples for the uncertainties (default 200; 0: none)")
+    g.add_argument(
+        "--repeat-mm",
+        type=float,
+        metavar="X",
+        help="rows closer than this in both frames are one point touched again (mm); "
+        "default 1 mm, widened to 8 x the noise (at most 5 mm)",
+    )
+    g.add_argument(
+        "--bootstrap",
+        type=int,
+        metavar="N",
+        help="bootstrap resamples over the distinct points, a second uncertainty estimate besides the "
+        "covariance (default 200; 0: covariance only)",
+    )
     g.add_argument("--out", type=Path, metavar="FILE.toml", help="write the [frames.master_base_to_slave_base] TOML fragment")
+    g.add_argument(
+        "--strict",
+        action="store_true",
+        default=None,
+        help="exit with code 4 when there are warnings (too few distinct points, points near a line, ...)",
+    )
     s = c.add_argument_group("--simulate")
     s.add_argument("--points", dest="points_n", type=int, metavar="N", help="number of points (default 20)")
     s.add_argument("--noise-mm", type=float, metavar="X", help="Gaussian noise per axis on both point sets (mm, default 0.2)")
@@ -157,24 +187,27 @@ def _print_report(result, source: Path, out: Path | None) -> None:
 
     d = result_to_json(result)
     con = _console()
-    con.print(escape(f"coordination calibration from {source}: {result.n_points} points"))
+    con.print(escape(f"coordination calibration from {source}: {_rows_line(result)}"))
     con.print(_matrix_table(result.H_mb_sb, "H_mb_sb (master base <- slave base), m"))
     con.print(escape(f"xyz_m   = {_vec(d['translation_m'])}"))
     con.print(escape(f"rpy_deg = {_vec(d['rpy_deg'])}   (roll, pitch, yaw: Rz(yaw) Ry(pitch) Rx(roll))"))
 
     res = Table(title="residuals |p_mb - H p_sb|")
     res.add_column("row (1-based)", justify="right")
+    res.add_column("distinct point", justify="right")
     res.add_column("residual (mm)", justify="right")
     res.add_column("status")
     for i, r in enumerate(result.residuals_m):
         used = bool(result.inlier_mask[i])
-        res.add_row(str(i + 1), f"{r * 1e3:.3f}", "used" if used else "[bold red]OUTLIER[/]")
+        point = "" if result.point_ids is None else str(int(result.point_ids[i]) + 1)
+        res.add_row(str(i + 1), point, f"{r * 1e3:.3f}", "used" if used else "[bold red]OUTLIER[/]")
     con.print(res)
 
     s = Table(title="summary", show_header=False)
     s.add_column()
     s.add_column(justify="right")
-    s.add_row("points used", f"{result.n_inliers} of {result.n_points}")
+    s.add_row("rows used", f"{result.n_inliers} of {result.n_points}")
+    s.add_row("distinct points used", f"{result.n_distinct} (repeats within {result.repeat_radius_m * 1e3:.3g} mm count once)")
     if result.outliers:
         s.add_row("outlier rows", ", ".join(str(i + 1) for i in result.outliers))
     if math.isfinite(result.threshold_m):
@@ -182,13 +215,24 @@ def _print_report(result, source: Path, out: Path | None) -> None:
     s.add_row("residual noise estimate (per axis)", f"{result.noise_std_m * 1e3:.3f} mm")
     s.add_row("RMS residual (used points)", f"{result.rms_residual_m * 1e3:.3f} mm")
     tu, ru = result.translation_uncertainty_mm, result.rotation_uncertainty_deg
+    s.add_row("point noise bound (per axis, 95 %)", f"{result.point_noise_bound_m * 1e3:.3f} mm")
     s.add_row("translation uncertainty (1 sigma)", "n/a" if tu is None else f"{tu:.3f} mm")
     s.add_row("rotation uncertainty (1 sigma)", "n/a" if ru is None else f"{ru:.4f} deg")
     con.print(s)
-    for w in result.warnings:
-        con.print(f"[yellow]warning:[/] {escape(w)}")
     if out is not None:
         con.print(escape(f"TOML fragment written to {out}"), soft_wrap=True)
+
+
+def _rows_line(result) -> str:
+    """'33 rows, 3 distinct points used' (with the rejected rows when there are any)."""
+    rejected = f" ({len(result.outliers)} rejected)" if result.outliers else ""
+    return f"{result.n_points} rows{rejected}, {result.n_distinct} distinct points used"
+
+
+def _warn(warnings) -> None:
+    """One line per warning on stderr."""
+    for w in warnings:
+        print(f"dualarm: warning: {' '.join(str(w).splitlines())}", file=sys.stderr)
 
 
 # ------------------------------------------------------------------ modes
@@ -206,6 +250,8 @@ def _calibrate(args) -> int:
     n_boot = 200 if args.bootstrap is None else args.bootstrap
     if n_boot < 0:
         raise _err(f"--bootstrap: must be a non-negative integer, got {n_boot}", "--bootstrap")
+    if args.repeat_mm is not None:
+        _finite("--repeat-mm", args.repeat_mm, non_negative=True)
     if args.out is not None and args.out.resolve() == args.points.resolve():
         raise _err(f"--out: {args.out} is the point file itself", "--out")
     p_mb, p_sb = read_points_csv(args.points)
@@ -216,6 +262,7 @@ def _calibrate(args) -> int:
             outlier_threshold_m=None if args.threshold_mm is None else args.threshold_mm * 1e-3,
             n_bootstrap=n_boot,
             seed=args.seed,
+            repeat_radius_m=None if args.repeat_mm is None else args.repeat_mm * 1e-3,
         )
     except ConfigError as exc:
         raise _err(f"{args.points}: {exc}", exc.field) from None
@@ -225,6 +272,10 @@ def _calibrate(args) -> int:
         print(json.dumps(result_to_json(result), indent=2))
     else:
         _print_report(result, args.points, args.out)
+    _warn(result.warnings)
+    if args.strict and result.warnings:
+        print(f"dualarm: error: {len(result.warnings)} warning(s) and --strict", file=sys.stderr)
+        return EXIT_WARNINGS
     return 0
 
 

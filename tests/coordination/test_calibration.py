@@ -282,8 +282,11 @@ def test_few_points_warn_and_result_is_frozen():
         res.outliers = (1,)
     with pytest.raises(ValueError):
         res.H_mb_sb[0, 0] = 2.0
+    # three points: no redundancy to bootstrap, but the covariance of the 3 distinct points still gives
+    # an uncertainty (at the noise's upper bound from 3 degrees of freedom), and a warning
     three = calibrate(p_sb[:3], p_mb[:3])
-    assert three.translation_uncertainty_mm is None and three.rotation_uncertainty_deg is None
+    assert three.translation_uncertainty_mm > 0 and three.rotation_uncertainty_deg > 0
+    assert any("only 3 distinct points used" in w for w in three.warnings)
     # five points are enough to single out one gross error
     p_mb, p_sb, rows = simulate_points(H, 5, SIGMA, n_outliers=1, seed=9)
     assert calibrate(p_sb, p_mb).outliers == (int(rows[0]),)

@@ -7,13 +7,19 @@ slave base frame (``p_sb``).  Calibration solves for the rigid transform
 
 * :func:`fit_rigid` -- weighted least squares (Kabsch / Umeyama, SVD with the
   determinant correction, so ``R`` is always a proper rotation).
-* :func:`calibrate` -- the robust estimate: RANSAC on minimal 3-point samples
-  to reject gross outliers (a mis-touched point, a swapped row), a least-squares
-  refit on the inliers, per-point residuals and bootstrap uncertainties.
+* :func:`calibrate` -- the robust estimate: repeated touches of one point
+  grouped into distinct points, RANSAC on minimal samples of 3 distinct points
+  to reject gross outliers (a mis-touched point, a swapped row), a
+  least-squares refit on the inliers, per-row residuals, and uncertainties
+  from the distinct geometry (:mod:`~dualarm.coordination.calibration_geometry`),
+  with warnings when fewer than 6 distinct points or points near a line are used.
 * :func:`read_points_csv` / :func:`write_points_csv` -- the point file.
 * :func:`simulate_points` -- synthetic points from a known transform.
 * :func:`result_to_toml` / :func:`result_to_json` -- the result for a scenario
   file (``[frames.master_base_to_slave_base]``) and for scripts.
+
+The file and output functions live in
+:mod:`~dualarm.coordination.calibration_files` and are re-exported here.
 
 Everything is SI (metres, radians) except where a name says otherwise
 (``_mm``, ``_deg``).  Errors in the input are :class:`~dualarm.errors.ConfigError`
@@ -29,26 +35,39 @@ which is row index 3 in the arrays and in :attr:`CalibrationResult.outliers`.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from itertools import combinations
-from pathlib import Path
 
 import numpy as np
 
+from dualarm.coordination.calibration_geometry import (
+    MIN_SPREAD_M,
+    MIN_SPREAD_RATIO,
+    cluster_bootstrap,
+    distinct_means,
+    fit_covariance,
+    group_repeats,
+    noise_bound,
+    principal_spreads,
+    rms_from_covariance,
+)
+from dualarm.coordination.calibration_geometry import kabsch as _kabsch
+from dualarm.coordination.calibration_files import (  # noqa: F401  (_atomic_write_text: for the command line)
+    COLUMNS,
+    _as_points,
+    _atomic_write_text,
+    _err,
+    points_csv_text,
+    read_points_csv,
+    result_to_json,
+    result_to_toml,
+    rpy_zyx,
+    write_points_csv,
+)
 from dualarm.errors import ConfigError
 
-#: the columns a point file must contain (metres)
-COLUMNS = ("x_mb", "y_mb", "z_mb", "x_sb", "y_sb", "z_sb")
 
-#: smallest allowed RMS spread (m) of the points across their second principal axis
-MIN_SPREAD_M = 1e-6
-#: smallest allowed ratio of the second to the first principal spread
-MIN_SPREAD_RATIO = 1e-9
 #: floor of the automatic inlier threshold (m): never reject below 0.1 mm
 MIN_THRESHOLD_M = 1e-4
 #: the automatic inlier threshold is this many robust noise sigmas (per axis)
@@ -62,24 +81,8 @@ MIN_POINTS_FOR_REJECTION = 5
 METHODS = ("ransac", "lstsq")
 
 
-def _err(message: str, field: str | None = None) -> ConfigError:
-    return ConfigError(message, field, prefix=False)
-
 
 # ------------------------------------------------------------------ fitting
-def _as_points(p, name: str) -> np.ndarray:
-    try:
-        a = np.asarray(p, dtype=float)
-    except (TypeError, ValueError):
-        raise _err(f"{name}: not an array of numbers", name) from None
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise _err(f"{name}: expected an (N, 3) array of points, got shape {a.shape}", name)
-    bad = np.argwhere(~np.isfinite(a))
-    if bad.size:
-        i, j = bad[0]
-        raise _err(f"{name}: point {i} ({'xyz'[j]}) is not finite ({a[i, j]})", name)
-    return a
-
 
 def _check_pair(p_sb, p_mb) -> tuple[np.ndarray, np.ndarray]:
     a = _as_points(p_sb, "p_sb")
@@ -108,29 +111,6 @@ def _check_spread(p: np.ndarray, w: np.ndarray, what: str) -> None:
             f"{s[1]:.3g} m across it); touch at least 3 points not on one line",
             "points",
         )
-
-
-def _kabsch(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Batched weighted Kabsch: a, b of shape (..., N, 3) -> R (..., 3, 3), t (..., 3) with b ~= R a + t."""
-    if w is None:
-        ca, cb = a.mean(axis=-2), b.mean(axis=-2)
-        M = np.swapaxes(a - ca[..., None, :], -1, -2) @ (b - cb[..., None, :])
-    else:
-        wn = w / w.sum(axis=-1, keepdims=True)
-        ca = (wn[..., None] * a).sum(axis=-2)
-        cb = (wn[..., None] * b).sum(axis=-2)
-        M = np.swapaxes(wn[..., None] * (a - ca[..., None, :]), -1, -2) @ (b - cb[..., None, :])
-    U, _, Vt = np.linalg.svd(M)
-    V = np.swapaxes(Vt, -1, -2)
-    d = np.sign(np.linalg.det(V @ np.swapaxes(U, -1, -2)))
-    d = np.where(d == 0, 1.0, d)
-    D = np.zeros(M.shape)
-    D[..., 0, 0] = 1.0
-    D[..., 1, 1] = 1.0
-    D[..., 2, 2] = d
-    R = V @ D @ np.swapaxes(U, -1, -2)
-    t = cb - (R @ ca[..., None])[..., 0]
-    return R, t
 
 
 def fit_rigid(p_sb, p_mb, weights=None) -> tuple[np.ndarray, np.ndarray]:
@@ -255,22 +235,46 @@ def _msac(a, b, R, t, threshold: float) -> np.ndarray:
     return r2 < thr2
 
 
+#: rows within this distance (m) of each other in both frames are one point touched again,
+#: before the noise is known (the radius then grows with the noise, see :func:`calibrate`)
+REPEAT_RADIUS_M = 1e-3
+#: the automatic repeat radius is this many per-axis residual sigmas (two touches of one point
+#: differ by at most about 6.5 sigma at 1 - 1e-4) ...
+REPEAT_SIGMAS = 8.0
+#: ... and at most this (m): points further apart are always distinct
+MAX_REPEAT_RADIUS_M = 5e-3
+#: fewer distinct points than this: a warning (little redundancy, outliers hard to see)
+MIN_DISTINCT_POINTS = 6
+#: points whose second principal spread is below this fraction of the first lie "near a line"
+WELL_SPREAD_RATIO = 0.2
+#: confidence of the upper bound on the noise level that the uncertainties use
+NOISE_CONFIDENCE = 0.95
+
+
 @dataclass(frozen=True)
 class CalibrationResult:
     """The calibrated transform of eq. (2) and how well the points support it.
 
     ``H_mb_sb``: 4x4 master base <- slave base (m).  ``residuals_m``: residual
-    norm ``|p_mb - (R p_sb + t)|`` of every point (outliers included), in data
-    row order.  ``inlier_mask``: the points the final fit used.  ``outliers``:
-    0-based row indices of the rejected points.  ``rms_residual_m``: RMS of the
-    inliers' residual norms.  ``threshold_m``: the inlier threshold on the
-    residual norm.  ``noise_std_m``: the robust per-axis noise estimate of the
-    residuals (both point sets' noise combined).  ``translation_uncertainty_mm``
-    and ``rotation_uncertainty_deg``: bootstrap 1-sigma (RMS over the resampled
-    fits of the translation deviation's norm and of the rotation angle between
-    the resampled and the nominal rotation); ``None`` when not computed (no
-    bootstrap requested, or 3 inliers only).  ``warnings``: one-line notes about
-    the data (too few points, many outliers, ...).
+    norm ``|p_mb - (R p_sb + t)|`` of every row (outliers included), in data
+    row order.  ``inlier_mask``: the rows the final fit used.  ``outliers``:
+    0-based indices of the rejected rows.  ``rms_residual_m``: RMS of the
+    used rows' residual norms.  ``threshold_m``: the inlier threshold on a
+    distinct point's residual norm.  ``noise_std_m``: the robust per-axis noise
+    estimate of the used rows' residuals (both point sets' noise combined).
+    ``point_ids``: the distinct point of every row (rows within
+    ``repeat_radius_m`` of each other in both frames are one point touched
+    again), numbered from 0 in order of first appearance.
+    ``point_noise_bound_m``: the per-axis noise of a distinct point that the
+    uncertainties use, the 95 % upper confidence bound from the distinct
+    points' residuals.  ``covariance``: the linearised 6x6 covariance of the
+    error ``(rotation vector [rad], translation [m])`` from the distinct
+    geometry at that noise level.  ``translation_uncertainty_mm`` and
+    ``rotation_uncertainty_deg``: 1-sigma (RMS of the translation error's norm
+    and of the rotation error's angle), the larger of the covariance's and of a
+    bootstrap over the distinct points (6 or more); ``None`` when the points
+    do not determine them.  ``warnings``: one-line notes about the data (too
+    few distinct points, points near a line, many outliers, ...).
     """
 
     H_mb_sb: np.ndarray
@@ -285,6 +289,10 @@ class CalibrationResult:
     method: str = "ransac"
     n_bootstrap: int = 0
     warnings: tuple[str, ...] = ()
+    point_ids: np.ndarray | None = None
+    repeat_radius_m: float = 0.0
+    point_noise_bound_m: float = 0.0
+    covariance: np.ndarray | None = None
 
     @property
     def rotation(self) -> np.ndarray:
@@ -296,39 +304,81 @@ class CalibrationResult:
 
     @property
     def n_points(self) -> int:
+        """Number of rows (touched points, repeats included)."""
         return int(self.residuals_m.shape[0])
 
     @property
     def n_inliers(self) -> int:
+        """Number of rows the fit used."""
         return int(np.count_nonzero(self.inlier_mask))
 
-
-def _rotation_angle(R: np.ndarray) -> np.ndarray:
-    """Rotation angle (rad) of rotation matrices (..., 3, 3); atan2 form, accurate for tiny angles too."""
-    s = 0.5 * np.linalg.norm(
-        np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1),
-        axis=-1,
-    )
-    c = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
-    return np.arctan2(s, c)
+    @property
+    def n_distinct(self) -> int:
+        """Number of distinct points among the rows the fit used."""
+        if self.point_ids is None:
+            return self.n_inliers
+        return int(np.unique(self.point_ids[self.inlier_mask]).size)
 
 
-def _bootstrap(a, b, n_bootstrap: int, R0, t0, rng) -> tuple[float | None, float | None]:
-    n = a.shape[0]
-    if n_bootstrap <= 0 or n < 4:
-        return None, None
-    idx = rng.integers(0, n, size=(n_bootstrap, n))
-    A, B = a[idx], b[idx]  # (nb, n, 3)
-    # drop degenerate resamples (too few distinct points to fix the rotation)
-    C = A - A.mean(axis=1, keepdims=True)
-    s = np.linalg.svd(C / math.sqrt(n), compute_uv=False)
-    ok = (s[:, 1] > MIN_SPREAD_M) & (s[:, 1] > MIN_SPREAD_RATIO * s[:, 0])
-    if np.count_nonzero(ok) < 2:
-        return None, None
-    R, t = _kabsch(A[ok], B[ok])
-    dt = np.linalg.norm(t - t0, axis=1)
-    ang = _rotation_angle(R @ R0.T)
-    return float(np.sqrt(np.mean(dt**2)) * 1e3), float(np.degrees(np.sqrt(np.mean(ang**2))))
+def _check_distinct(A: np.ndarray, B: np.ndarray, n_rows: int, radius_m: float) -> None:
+    """Raise unless the distinct points (K, 3) determine a rigid fit: 3 or more, not on one line."""
+    k = A.shape[0]
+    if k < 3:
+        raise _err(
+            f"only {k} distinct point(s) in {n_rows} rows (rows within {radius_m * 1e3:.3g} mm of each other "
+            "in both frames are one point touched again); touch at least 3 points not on one line",
+            "points",
+        )
+    ones = np.ones(k)
+    _check_spread(A, ones, "distinct slave-base points")
+    _check_spread(B, ones, "distinct master-base points")
+
+
+def _robust_fit(a, b, labels, radius_m, method, threshold_m, rng, max_iterations):
+    """The fit on rows, its outlier rejection on distinct points -> (R, t, kept points mask (K,), threshold, rejected?).
+
+    RANSAC draws its triples from the distinct points (means of their repeats), scores
+    and re-selects distinct points, and refits on the rows of the kept ones: a point
+    touched 11 times is one vote, and a pair of repeats is never a "triangle".
+    """
+    A, B, _ = distinct_means(a, b, labels)
+    _check_distinct(A, B, a.shape[0], radius_m)
+    k = A.shape[0]
+    keep = np.ones(k, dtype=bool)
+    if not (method == "ransac" and k >= MIN_POINTS_FOR_REJECTION):
+        R, t = fit_rigid(a, b)
+        return R, t, keep, math.inf, False
+    auto = threshold_m is None
+    Rh, th = _hypotheses(A, B, rng)
+    threshold = max(THRESHOLD_SIGMAS * _lmeds_sigma(A, B, Rh, th), MIN_THRESHOLD_M) if auto else threshold_m
+    keep = _msac(A, B, Rh, th, threshold)
+    seen = set()
+    for it in range(max_iterations + 1):
+        if np.count_nonzero(keep) < 3:
+            raise _err(
+                f"no 3 points agree with one rigid transform within {threshold * 1e3:.3g} mm; "
+                "check the point file or raise the outlier threshold",
+                "points",
+            )
+        rows = keep[labels]
+        try:
+            _check_distinct(A[keep], B[keep], int(np.count_nonzero(rows)), radius_m)
+            R, t = fit_rigid(a[rows], b[rows])
+        except ConfigError as exc:
+            raise _err(f"the points that agree with one rigid transform: {exc}", "points") from None
+        if it == max_iterations:
+            break  # not converged: keep the last fit and the set it used
+        res = _residuals(R, t, A, B)
+        if auto:
+            # re-estimate the noise from this fit, then re-select with the new threshold
+            sigma = max(_robust_sigma(res[keep]), _rms_sigma(res[keep]))
+            threshold = max(THRESHOLD_SIGMAS * sigma, MIN_THRESHOLD_M)
+        new = np.linalg.norm(res, axis=1) < threshold
+        if np.array_equal(new, keep) or new.tobytes() in seen:
+            break  # converged (or cycling between sets: keep the current one)
+        seen.add(keep.tobytes())
+        keep = new
+    return R, t, keep, threshold, True
 
 
 def calibrate(
@@ -340,106 +390,132 @@ def calibrate(
     n_bootstrap: int = 200,
     seed: int = 0,
     max_iterations: int = 20,
+    repeat_radius_m: float | None = None,
 ) -> CalibrationResult:
     """Robust estimate of ``H_mb_sb`` (master base <- slave base) from point pairs.
 
-    ``method="ransac"`` (default): exact fits to minimal 3-point samples (all
-    triples when there are at most 2000, else 2000 drawn with ``seed``) are the
-    hypotheses.  The inlier threshold on a point's residual norm is
-    ``outlier_threshold_m`` or, by default, ``max(5 sigma, 0.1 mm)`` with sigma
-    the per-axis noise of the residuals, first estimated robustly from the
-    least-median-of-squares hypothesis (which tolerates up to half the points
-    being outliers; the MAD of a least-squares fit's residuals does not: the
-    outliers drag that fit and inflate every residual, and with 8 gross
-    outliers in 20 points half the calibrations failed).  RANSAC keeps the
-    hypothesis with the lowest MSAC cost (sum of min(r^2, thr^2)); then the
-    fit is refined by least squares on its inliers and the inliers re-selected
-    until the set no longer changes, each time (automatic threshold) with sigma
-    re-estimated from the inliers' residuals as the larger of 1.4826 * MAD of
-    the components and their RMS (the MAD alone is inefficient: with 20 points
-    it underestimates sigma by 30 % often enough to reject good points).
-    ``method="lstsq"``, or fewer than 5 points (too few to tell which one is
-    wrong): one least-squares fit on all points, nothing rejected.
+    Repeats first: rows within ``repeat_radius_m`` of each other in both frames
+    (every pair of a group) are one distinct point touched again.  By default
+    the radius is 1 mm, widened after a first fit to 8 residual sigmas (at
+    most 5 mm) when the noise is larger.  Outlier rejection, the noise level
+    and the uncertainties work on distinct points; the least-squares fit uses
+    every row of the kept points.
 
-    Uncertainties: ``n_bootstrap`` least-squares refits on inliers resampled
-    with replacement (``seed``); 0 skips them.  Deterministic for a given seed.
+    ``method="ransac"`` (default): exact fits to minimal samples of 3 distinct
+    points (all triples when there are at most 2000, else 2000 drawn with
+    ``seed``) are the hypotheses.  The inlier threshold on a distinct point's
+    residual norm is ``outlier_threshold_m`` or, by default,
+    ``max(5 sigma, 0.1 mm)`` with sigma the per-axis noise of the residuals,
+    first estimated robustly from the least-median-of-squares hypothesis
+    (which tolerates up to half the points being outliers; the MAD of a
+    least-squares fit's residuals does not: the outliers drag that fit and
+    inflate every residual, and with 8 gross outliers in 20 points half the
+    calibrations failed).  RANSAC keeps the hypothesis with the lowest MSAC
+    cost (sum of min(r^2, thr^2)); then the fit is refined by least squares on
+    its inliers and the inliers re-selected until the set no longer changes,
+    each time (automatic threshold) with sigma re-estimated from the inliers'
+    residuals as the larger of 1.4826 * MAD of the components and their RMS
+    (the MAD alone is inefficient: with 20 points it underestimates sigma by
+    30 % often enough to reject good points).  ``method="lstsq"``, or fewer
+    than 5 distinct points (too few to tell which one is wrong): one
+    least-squares fit on all rows, nothing rejected.
+
+    Uncertainties come from the K distinct points used, never from the row
+    count: the noise of a distinct point is estimated from their residuals
+    (3K - 6 degrees of freedom) and taken at its 95 % upper confidence bound
+    (x 2.92 for 3 points, x 1.19 for 20), the linearised covariance of the fit
+    follows from the distinct geometry (repeats weight a point but do not
+    shrink its error), and with 6 or more distinct points ``n_bootstrap``
+    refits on distinct points resampled with replacement (``seed``) give a
+    second estimate; the larger is reported.  Deterministic for a given seed.
+    Raises ConfigError when fewer than 3 distinct points, or distinct points on
+    one line, remain.
     """
     a, b = _check_pair(p_sb, p_mb)
     if method not in METHODS:
         raise _err(f"method: must be one of {', '.join(METHODS)}, got {method!r}", "method")
+    thr = None
     if outlier_threshold_m is not None:
         thr = float(outlier_threshold_m)
         if not math.isfinite(thr) or thr <= 0:
             raise _err(f"outlier_threshold_m: must be a positive number of metres, got {outlier_threshold_m}", "outlier_threshold_m")
+    if repeat_radius_m is not None:
+        if isinstance(repeat_radius_m, bool) or not math.isfinite(float(repeat_radius_m)) or repeat_radius_m < 0:
+            raise _err(f"repeat_radius_m: must be a non-negative number of metres, got {repeat_radius_m}", "repeat_radius_m")
     if isinstance(n_bootstrap, bool) or int(n_bootstrap) != n_bootstrap or n_bootstrap < 0:
         raise _err(f"n_bootstrap: must be a non-negative integer, got {n_bootstrap}", "n_bootstrap")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
         raise _err(f"seed: must be a non-negative integer, got {seed}", "seed")
     rng = np.random.default_rng(int(seed))
     n = a.shape[0]
-    R, t = fit_rigid(a, b)  # also rejects degenerate geometry of the whole set
-    auto = outlier_threshold_m is None
-    mask = np.ones(n, dtype=bool)
-
-    reject = method == "ransac" and n >= MIN_POINTS_FOR_REJECTION
-    if reject:
-        Rh, th = _hypotheses(a, b, rng)
-        if auto:
-            sigma = _lmeds_sigma(a, b, Rh, th)
-            threshold = max(THRESHOLD_SIGMAS * sigma, MIN_THRESHOLD_M)
-        else:
-            threshold = thr
-        mask = _msac(a, b, Rh, th, threshold)
-        seen = set()
-        for it in range(max_iterations + 1):
-            if np.count_nonzero(mask) < 3:
-                raise _err(
-                    f"no 3 points agree with one rigid transform within {threshold * 1e3:.3g} mm; "
-                    "check the point file or raise the outlier threshold",
-                    "points",
-                )
-            try:
-                R, t = fit_rigid(a[mask], b[mask])
-            except ConfigError as exc:
-                raise _err(f"the points that agree with one rigid transform: {exc}", "points") from None
-            if it == max_iterations:
-                break  # not converged: keep the last fit and the set it used
-            res = _residuals(R, t, a, b)
-            new = np.linalg.norm(res, axis=1) < threshold
-            if auto:
-                # re-estimate the noise from this fit, then re-select with the new threshold
-                sigma = max(_robust_sigma(res[mask]), _rms_sigma(res[mask]))
-                threshold = max(THRESHOLD_SIGMAS * sigma, MIN_THRESHOLD_M)
-                new = np.linalg.norm(res, axis=1) < threshold
-            if np.array_equal(new, mask) or new.tobytes() in seen:
-                break  # converged (or cycling between sets: keep the current one)
-            seen.add(mask.tobytes())
-            mask = new
-    else:
-        threshold = math.inf
-
+    fit_rigid(a, b)  # rejects degenerate geometry of the whole set
+    radius = REPEAT_RADIUS_M if repeat_radius_m is None else float(repeat_radius_m)
+    labels = group_repeats(a, b, radius)
+    R, t, keep, threshold, reject = _robust_fit(a, b, labels, radius, method, thr, rng, max_iterations)
     res = _residuals(R, t, a, b)
-    r = np.linalg.norm(res, axis=1)
+    mask = keep[labels]
     sigma = max(_robust_sigma(res[mask]), _rms_sigma(res[mask]))
+    if repeat_radius_m is None:
+        # repeats scatter with the noise: widen the radius to the noise found, refit if that merges rows
+        wider = min(max(REPEAT_SIGMAS * sigma, REPEAT_RADIUS_M), MAX_REPEAT_RADIUS_M)
+        if wider > radius:
+            labels2 = group_repeats(a, b, wider)
+            if labels2.max() == labels.max():
+                radius = wider  # the same points at the wider radius
+            else:
+                try:
+                    R, t, keep, threshold, reject = _robust_fit(a, b, labels2, wider, method, thr, rng, max_iterations)
+                except ConfigError:
+                    pass  # the wider radius leaves too little: keep the first grouping
+                else:
+                    labels, radius = labels2, wider
+                    res = _residuals(R, t, a, b)
+                    mask = keep[labels]
+                    sigma = max(_robust_sigma(res[mask]), _rms_sigma(res[mask]))
+
+    r = np.linalg.norm(res, axis=1)
     rms = float(np.sqrt(np.mean(r[mask] ** 2)))
-    tu, ru = _bootstrap(a[mask], b[mask], int(n_bootstrap), R, t, rng)
     outliers = tuple(int(i) for i in np.flatnonzero(~mask))
     n_in = int(np.count_nonzero(mask))
 
+    # uncertainties from the distinct points used
+    A, B, counts = distinct_means(a, b, labels)
+    A, B, counts = A[keep], B[keep], counts[keep]
+    k = A.shape[0]
+    _, sigma_point, _ = noise_bound(_residuals(R, t, A, B), NOISE_CONFIDENCE)
+    cov = fit_covariance(R, A, counts, sigma_point)
+    tu = ru = None
+    if np.all(np.isfinite(cov)):
+        t_m, r_rad = rms_from_covariance(cov)
+        if k >= MIN_DISTINCT_POINTS:
+            tb, rb = cluster_bootstrap(A, B, counts, R, t, int(n_bootstrap), rng)
+            t_m, r_rad = max(t_m, tb or 0.0), max(r_rad, rb or 0.0)
+        tu, ru = t_m * 1e3, math.degrees(r_rad)
+
     warnings = []
-    if method == "ransac" and not reject:
-        warnings.append(
-            f"only {n} points: too few to detect outliers (need {MIN_POINTS_FOR_REJECTION}), all are used; touch at least 6"
+    if k < MIN_DISTINCT_POINTS:
+        why = (
+            f"too few to detect outliers (need {MIN_POINTS_FOR_REJECTION}) and the fit has little redundancy"
+            if method == "ransac" and not reject
+            else "the fit has little redundancy"
         )
-    if n_in < 6:
-        warnings.append(f"only {n_in} points used: the fit has little redundancy and the uncertainties are unreliable")
+        warnings.append(
+            f"only {k} distinct points used ({n_in} rows; repeated touches of a point count once): {why}; "
+            f"touch at least {MIN_DISTINCT_POINTS} distinct, well-spread points"
+        )
+    s = principal_spreads(A)
+    if s[1] < WELL_SPREAD_RATIO * s[0]:
+        warnings.append(
+            f"the {k} distinct points lie near a line (RMS spread {s[0] * 1e3:.0f} mm along it, {s[1] * 1e3:.1f} mm "
+            "across): the rotation about that line is poorly determined; spread the points in two directions"
+        )
     if len(outliers) * 3 > n:
-        warnings.append(f"{len(outliers)} of {n} points rejected as outliers: check the point file (swapped rows, units)")
-    if n_bootstrap > 0 and tu is None:
-        warnings.append("uncertainties not computed: too few distinct inliers to resample")
+        warnings.append(f"{len(outliers)} of {n} rows rejected as outliers: check the point file (swapped rows, units)")
+    if tu is None:
+        warnings.append("uncertainties not computed: the distinct points do not determine them")
 
     H = _homogeneous(R, t)
-    for arr in (H, r, mask):
+    for arr in (H, r, mask, labels, cov):
         arr.flags.writeable = False
     return CalibrationResult(
         H_mb_sb=H,
@@ -454,117 +530,11 @@ def calibrate(
         method=method,
         n_bootstrap=int(n_bootstrap),
         warnings=tuple(warnings),
+        point_ids=labels,
+        repeat_radius_m=float(radius),
+        point_noise_bound_m=float(sigma_point),
+        covariance=cov,
     )
-
-
-# ------------------------------------------------------------------ files
-def _atomic_write_text(path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same directory and os.replace."""
-    path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    except OSError as exc:
-        raise _err(f"{path}: cannot write ({exc.strerror or exc})", "out") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise _err(f"{path}: cannot write ({exc.strerror or exc})", "out") from None
-        raise
-
-
-def read_points_csv(path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a point file (see the module docstring) -> ``(p_mb, p_sb)``, each (N, 3) in metres.
-
-    Extra columns are ignored.  Raises ConfigError with a one-line message naming
-    the file, the data row (1-based, with its line number) and the column for:
-    a missing file, an empty file, a missing or duplicated column, a missing or
-    non-numeric value, NaN or infinity, a row with more values than the header,
-    and fewer than 3 points.
-    """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise _err(f"{p}: no such file", "points") from None
-    except IsADirectoryError:
-        raise _err(f"{p}: is a directory, not a CSV file", "points") from None
-    except UnicodeDecodeError:
-        raise _err(f"{p}: not a UTF-8 text file", "points") from None
-    except OSError as exc:
-        raise _err(f"{p}: cannot read ({exc.strerror or exc})", "points") from None
-    lines = []  # (line number where the row starts, cells) of the non-blank, non-comment rows
-    reader = csv.reader(io.StringIO(text))
-    start = 1
-    try:
-        for row in reader:
-            if any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
-                lines.append((start, row))
-            start = reader.line_num + 1
-    except csv.Error as exc:
-        raise _err(f"{p}: line {reader.line_num}: not valid CSV ({exc})", "points") from None
-    if not lines:
-        raise _err(f"{p}: empty file (expected a header with the columns {','.join(COLUMNS)})", "points")
-    header_line, header = lines[0]
-    names = [h.strip() for h in header]
-    for c in COLUMNS:
-        if c not in names:
-            raise _err(
-                f"{p}: missing column {c} (the header must contain {','.join(COLUMNS)}; found {','.join(names)})",
-                c,
-            )
-    col = {}
-    for c in COLUMNS:
-        where = [j for j, h in enumerate(names) if h == c]
-        if len(where) > 1:
-            raise _err(f"{p}: column {c} appears {len(where)} times in the header", c)
-        col[c] = where[0]
-    data = np.empty((len(lines) - 1, 6))
-    for k, (line, row) in enumerate(lines[1:]):
-        where = f"{p}: row {k + 1} (line {line})"
-        if len(row) > len(names):
-            raise _err(f"{where}: {len(row)} values but the header has {len(names)} columns", "points")
-        for j, c in enumerate(COLUMNS):
-            i = col[c]
-            cell = row[i].strip() if i < len(row) else ""
-            if not cell:
-                raise _err(f"{where}, column {c}: missing value", c)
-            try:
-                v = float(cell)
-            except ValueError:
-                raise _err(f"{where}, column {c}: {cell!r} is not a number", c) from None
-            if not math.isfinite(v):
-                raise _err(f"{where}, column {c}: {cell!r} is not a finite number", c)
-            data[k, j] = v
-    if data.shape[0] < 3:
-        raise _err(f"{p}: {data.shape[0]} point(s), need at least 3 (not on one line)", "points")
-    return data[:, :3].copy(), data[:, 3:].copy()
-
-
-def points_csv_text(p_mb, p_sb) -> str:
-    """The CSV text of a point file (full float precision, round-trips exactly)."""
-    b = _as_points(p_mb, "p_mb")
-    a = _as_points(p_sb, "p_sb")
-    if a.shape != b.shape:
-        raise _err(f"p_sb and p_mb must have the same shape, got {a.shape} and {b.shape}", "p_mb")
-    out = io.StringIO()
-    w = csv.writer(out, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for pm, ps in zip(b, a, strict=True):
-        w.writerow([repr(float(v)) for v in (*pm, *ps)])
-    return out.getvalue()
-
-
-def write_points_csv(path, p_mb, p_sb) -> None:
-    """Write a point file readable by :func:`read_points_csv` (atomically: temp file + os.replace)."""
-    _atomic_write_text(path, points_csv_text(p_mb, p_sb))
 
 
 # ------------------------------------------------------------------ simulation
@@ -615,99 +585,6 @@ def simulate_points(
         d = rng.normal(size=(n_outliers, 3))
         p_mb[rows] += outlier_size_m * d / np.linalg.norm(d, axis=1, keepdims=True)
     return p_mb, p_sb, rows.astype(int)
-
-
-# ------------------------------------------------------------------ output
-def rpy_zyx(R) -> np.ndarray:
-    """Roll, pitch, yaw (rad) with ``R = Rz(yaw) Ry(pitch) Rx(roll)``, the convention of
-    :func:`dualarm.coordination.frames.transform`, accurate up to and at gimbal lock.
-
-    Pitch comes from atan2 (not asin, which loses half the digits near +-90 deg),
-    yaw from the first column, and roll from what is left, ``Ry(p)^T Rz(y)^T R``,
-    so ``transform(0, rpy_zyx(R))`` reproduces R to rounding even where yaw and
-    roll are not separately determined (there roll absorbs yaw's error).
-    """
-    R = np.asarray(R, dtype=float)[:3, :3]
-    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
-    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    M = Ry.T @ Rz.T @ R  # ~ Rx(roll)
-    roll = math.atan2(M[2, 1] - M[1, 2], M[1, 1] + M[2, 2])
-    return np.array([roll, pitch, yaw])
-
-
-def _rpy_deg(H) -> np.ndarray:
-    return np.degrees(rpy_zyx(H))
-
-
-def _fmt(v: float) -> str:
-    """A float for TOML: shortest repr that round-trips, no '-0.0'."""
-    v = float(v)
-    return repr(0.0 if v == 0 else v)
-
-
-def result_to_toml(result: CalibrationResult) -> str:
-    """A TOML fragment for a scenario: the ``[frames.master_base_to_slave_base]`` table.
-
-    ``xyz_m`` is the translation (m), ``rpy_deg`` roll, pitch, yaw (deg) in the
-    convention of :func:`dualarm.coordination.frames.transform`
-    (``Rz(yaw) Ry(pitch) Rx(roll)``), so
-    ``transform(xyz_m, radians(rpy_deg)) == H_mb_sb``.  Paste it into a scenario
-    in place of its ``master_base_to_slave_base`` (or start the fragment's file
-    with ``extends = "paper"`` to use it as a scenario of its own).
-    """
-    xyz = result.translation_m
-    ang = _rpy_deg(result.H_mb_sb)
-    tu, ru = result.translation_uncertainty_mm, result.rotation_uncertainty_deg
-    unc = (
-        f"# bootstrap 1-sigma: translation {tu:.3g} mm, rotation {ru:.3g} deg\n"
-        if tu is not None and ru is not None
-        else "# uncertainties not computed\n"
-    )
-    out = "" if not result.outliers else (
-        f"# outliers rejected (data rows, 1-based): {', '.join(str(i + 1) for i in result.outliers)}\n"
-    )
-    return (
-        "# Coordination calibration (dualarm calibrate): master base <- slave base, eq. (2).\n"
-        f"# {result.n_inliers} of {result.n_points} points used, RMS residual {result.rms_residual_m * 1e3:.3g} mm\n"
-        + out
-        + unc
-        + "[frames.master_base_to_slave_base]\n"
-        + f"xyz_m = [{', '.join(_fmt(v) for v in xyz)}]\n"
-        + f"rpy_deg = [{', '.join(_fmt(v) for v in ang)}]\n"
-    )
-
-
-def result_to_json(result: CalibrationResult) -> dict:
-    """The result as a JSON-ready dict (lists and floats; SI units unless a key says otherwise).
-
-    Keys: ``rotation`` (3x3), ``translation_m``, ``rpy_deg``, ``H_mb_sb`` (4x4),
-    ``rms_residual_m``, ``residuals_m`` (every point, row order), ``outliers``
-    (0-based row indices), ``inliers`` (count), ``points`` (count),
-    ``threshold_m``, ``noise_std_m``, ``translation_uncertainty_mm``,
-    ``rotation_uncertainty_deg`` (null when not computed), ``method``,
-    ``n_bootstrap``, ``warnings``.
-    """
-    return {
-        "rotation": [[float(v) for v in row] for row in result.rotation],
-        "translation_m": [float(v) for v in result.translation_m],
-        "rpy_deg": [float(v) for v in _rpy_deg(result.H_mb_sb)],
-        "H_mb_sb": [[float(v) for v in row] for row in result.H_mb_sb],
-        "rms_residual_m": float(result.rms_residual_m),
-        "residuals_m": [float(v) for v in result.residuals_m],
-        "outliers": [int(i) for i in result.outliers],
-        "inliers": result.n_inliers,
-        "points": result.n_points,
-        "threshold_m": float(result.threshold_m) if math.isfinite(result.threshold_m) else None,
-        "noise_std_m": float(result.noise_std_m),
-        "translation_uncertainty_mm": result.translation_uncertainty_mm,
-        "rotation_uncertainty_deg": result.rotation_uncertainty_deg,
-        "method": result.method,
-        "n_bootstrap": result.n_bootstrap,
-        "warnings": list(result.warnings),
-    }
 
 
 __all__ = [

@@ -67,6 +67,6 @@ def test_outputs_switch_files_off(tmp_path):
     )
     out = tmp_path / "out"
     assert main(["run", str(tmp_path / "s.toml"), "--out", str(out), "--quiet"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".dualarm-result", "metrics.json", "scenario.json"]
     m = json.loads((out / "metrics.json").read_text())
     assert np.isfinite(m["controllers"]["dmc"]["axes"]["x"]["rms_error"])

@@ -14,22 +14,23 @@ cases, each with a known transform and seeded noise:
   upper confidence bound (x 2.92).  For a 1-sigma figure "never smaller than
   the error" can only hold statistically: the error's norm exceeds it with
   probability ~ P(F(3, 3) > 2.92^2) ~ 6 %; measured over 300 seeds: covered
-  in 93 % (translation) and 95 % (rotation).  The tests require 80 % of 40
-  seeds (binomial: a correct implementation falls below in ~0.5 % of seed
-  sets) and never less than a third of the error.
+  in 91 % (translation and rotation).  The tests require 80 % of 40 seeds
+  (binomial: a correct implementation falls below in ~1 % of seed sets) and
+  never less than a third of the error.
 * **The same with independent noise on every repeat** (0.2 mm): the repeats do
-  average, and the estimate of the distinct points' noise sees that.
+  average, and the estimate of the distinct points' noise sees that (covered in
+  94 % / 93 % of 300 seeds).
 * **12 points near a line** (0.5 m long, ~5 mm across): the rotation about the
   line is poorly determined.  A warning must say so, the covariance's weakest
   rotation axis must be that line, and the rotation uncertainty must cover the
   error as a 1-sigma of a (mostly one-dimensional) Gaussian does: the factor
-  1.28 of the 30-dof noise bound makes that P(|z| < 1.28) ~ 80 % (measured 78 %
-  over 300 seeds); the tests require 65 % of 40 seeds (~0.5 % false alarm) and
+  1.28 of the 30-dof noise bound makes that P(|z| < 1.28) ~ 80 % (measured 80 %
+  over 300 seeds); the tests require 65 % of 40 seeds (~1 % false alarm) and
   an error never beyond 3.5 times the uncertainty.
 
 And the good case stays honest: 20 distinct, well-spread points with 0.2 mm
 noise report 1.19 times the theoretical 1-sigma on average (the noise's upper
-bound at 54 dof), never below it and not inflated beyond that.
+bound at 54 dof; lowest 0.996 x over 100 seeds) and not inflated beyond that.
 """
 
 from __future__ import annotations
@@ -255,8 +256,9 @@ def test_repeat_radius_widens_with_the_noise():
     # a radius given by the caller is used as is: 0 makes every row its own point
     alone = calibrate(ps, pm, repeat_radius_m=0.0)
     assert alone.n_distinct == 40 and alone.repeat_radius_m == 0.0
-    with pytest.raises(ConfigError, match="repeat_radius_m"):
-        calibrate(ps, pm, repeat_radius_m=-1.0)
+    for bad in (-1.0, math.nan, "wide", True):
+        with pytest.raises(ConfigError, match="repeat_radius_m"):
+            calibrate(ps, pm, repeat_radius_m=bad)
 
 
 # ----------------------------------------------------------------- points near a line

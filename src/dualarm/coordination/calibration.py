@@ -440,8 +440,12 @@ def calibrate(
         if not math.isfinite(thr) or thr <= 0:
             raise _err(f"outlier_threshold_m: must be a positive number of metres, got {outlier_threshold_m}", "outlier_threshold_m")
     if repeat_radius_m is not None:
-        if isinstance(repeat_radius_m, bool) or not math.isfinite(float(repeat_radius_m)) or repeat_radius_m < 0:
-            raise _err(f"repeat_radius_m: must be a non-negative number of metres, got {repeat_radius_m}", "repeat_radius_m")
+        try:
+            rr = float(repeat_radius_m)
+        except (TypeError, ValueError):
+            rr = math.nan
+        if isinstance(repeat_radius_m, bool) or not math.isfinite(rr) or rr < 0:
+            raise _err(f"repeat_radius_m: must be a non-negative number of metres, got {repeat_radius_m!r}", "repeat_radius_m")
     if isinstance(n_bootstrap, bool) or int(n_bootstrap) != n_bootstrap or n_bootstrap < 0:
         raise _err(f"n_bootstrap: must be a non-negative integer, got {n_bootstrap}", "n_bootstrap")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:

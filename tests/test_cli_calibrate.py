@@ -1,8 +1,8 @@
 """``dualarm calibrate`` on its own parser: the simulate -> calibrate loop, --json, --out, bad input.
 
-cli.py does not know the subcommand yet, so the tests build their own parser
-with :func:`dualarm.cli_calibrate.add_parser`.  Everything is written under
-``tmp_path``.
+The tests build their own parser with :func:`dualarm.cli.calibrate.add_parser`
+(``dualarm calibrate`` through :func:`dualarm.cli.main` is tested too).
+Everything is written under ``tmp_path``.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dualarm.cli_calibrate import add_parser, run
+from dualarm.cli.calibrate import add_parser, run
 from dualarm.coordination.calibration import COLUMNS
 from dualarm.coordination.frames import transform
 
@@ -205,7 +205,7 @@ def test_repeated_points_human_report_counts_distinct_points_and_warns_on_stderr
     f = repeated_csv(tmp_path)
     assert cli(f) == 0
     cap = capsys.readouterr()
-    assert "33 rows, 3 distinct points used" in cap.out
+    assert "33 rows, 3 distinct points used" in " ".join(cap.out.split())  # the console may wrap a long path
     assert "warning" not in cap.out
     lines = cap.err.splitlines()
     assert lines and all(line.startswith("dualarm: warning: ") for line in lines)
@@ -238,7 +238,7 @@ def test_strict_without_warnings_exits_0(tmp_path, capsys):
     f, _ = simulate(tmp_path, capsys, "--seed", 4)
     assert cli(f, "--strict") == 0
     cap = capsys.readouterr()
-    assert cap.err == "" and "20 rows, 20 distinct points used" in cap.out
+    assert cap.err == "" and "20 rows, 20 distinct points used" in " ".join(cap.out.split())
 
 
 @pytest.mark.parametrize(
@@ -268,3 +268,16 @@ def test_repeat_mm_zero_counts_every_row(tmp_path, capsys):
     assert cli(f, "--json") == 0
     d = json.loads(capsys.readouterr().out)
     assert d["distinct_points"] == 6 and d["repeat_radius_m"] >= 1e-3
+
+
+def test_calibrate_through_the_main_entry_point(tmp_path, capsys):
+    """The subcommand as a user types it: simulate a file, then fit it, through dualarm.cli.main."""
+    from dualarm.cli import main
+
+    pts = tmp_path / "pts.csv"
+    assert main(["calibrate", "--simulate", str(pts), "--points", "12", "--seed", "3", "--json"]) == 0
+    truth = json.loads(capsys.readouterr().out)
+    assert main(["calibrate", str(pts), "--json", "--seed", "3"]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    t_true = np.asarray(truth["truth"]["H_mb_sb"])[:3, 3]
+    assert np.allclose(fit["translation_m"], t_true, atol=1e-3)  # 12 points, 0.2 mm noise: ~0.1 mm

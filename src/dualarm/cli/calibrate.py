@@ -17,7 +17,7 @@ near a line, many outliers) are one line each on stderr (``dualarm: warning:
 exit code 4 (the results are still printed and written).  The second writes a synthetic point file from a known transform
 and prints that truth, so the loop can be tried without a robot cell.
 
-A thin shell like :mod:`dualarm.cli`: input errors end with one line
+A thin shell like the other commands: input errors end with one line
 ``dualarm: error: ...`` on stderr and exit code 2, and nothing is written
 (files are written through a temporary file and ``os.replace``).  Exit codes:
 0 done, 2 bad input, 4 warnings under ``--strict``.

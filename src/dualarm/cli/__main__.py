@@ -1,0 +1,7 @@
+"""``python -m dualarm.cli``."""
+
+import sys
+
+from dualarm.cli import main
+
+sys.exit(main())

@@ -1,13 +1,17 @@
-"""The paper's figures 4-7 as PNG files, drawn from a :class:`~dualarm.sim.result.SimResult`.
+"""The paper's figures 4-7 (and 8-9, from :mod:`dualarm.report.figures_beyond`) as PNG files, drawn from a :class:`~dualarm.sim.result.SimResult`.
 
 Matplotlib is used through :class:`matplotlib.figure.Figure` and the Agg
 canvas directly, so nothing here touches pyplot's global state or needs a
 display.  Every ``fig*`` function takes the result and an output path, writes
-one PNG and returns the path as a :class:`~pathlib.Path`.
+one PNG and returns the path as a :class:`~pathlib.Path`; the matching
+``draw_fig*`` function (or :func:`draw_figure`) returns the
+:class:`~matplotlib.figure.Figure` without writing it.
 
 Lengths are plotted in paper units (``result.unit_m`` metres each) with the
-millimetre equivalent on a secondary axis where it helps; fig. 4 is drawn in
-the world frame in metres.
+millimetre equivalent on a secondary axis on the paper path (on a seam the
+unit is the millimetre already); fig. 4 is drawn in the world frame in metres.
+Long runs (figs. 8 and 9) are drawn as their moving maximum (see
+:func:`envelope`), so that noise does not fill the plot.
 """
 
 from __future__ import annotations
@@ -15,23 +19,35 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-DPI = 120
-AXES = "xyz"
-
-#: colours shared by all figures
-C_MASTER = "tab:blue"
-C_SLAVE = "tab:red"
-C_REF = "0.55"
-C_DMC = "tab:blue"
-C_PID = "tab:orange"
-C_PRED = "tab:green"
-
-#: the paper's tracking band (paper units) and the horizon of fig. 6 (s)
-PAPER_BAND_UNITS = 0.05
-FIG6_WINDOW_S = 1.0
+from dualarm.report.figures_beyond import draw_fig8_limits, draw_fig9_seam_error, fig8_limits, fig9_seam_error
+from dualarm.report.plotting import (
+    AXES,
+    C_DMC,
+    C_MASTER,
+    C_PRED,
+    C_REF,
+    C_SLAVE,
+    ENVELOPE_POINTS,
+    FIG6_WINDOW_S,
+    PAPER_BAND_UNITS,
+    ZOOM_GAIN,
+    _fmt_s,
+    _label,
+    _main_run,
+    _mm_axis,
+    _new_figure,
+    _right,
+    _run_style,
+    _save,
+    _stacked_axes,
+    _to_world,
+    _transient_s,
+    _unit,
+    _unit_name,
+    envelope,
+)
 
 FIGURE_FILES = {
     "fig4_arms": "fig4_arms.png",
@@ -41,76 +57,6 @@ FIGURE_FILES = {
     "fig8_limits": "fig8_limits.png",
     "fig9_seam_error": "fig9_seam_error.png",
 }
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def _new_figure(width_in: float, height_in: float, **adjust) -> Figure:
-    # a fixed layout (subplots_adjust) rather than "constrained": it renders
-    # about twice as fast and these figures have a known, fixed arrangement
-    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
-    FigureCanvasAgg(fig)
-    fig.subplots_adjust(**adjust)
-    return fig
-
-
-def _save(fig: Figure, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, format="png")
-    return path
-
-
-def _main_run(result):
-    """The DMC run if there is one, else the first run."""
-    if not result.runs:
-        raise ValueError("the result holds no controller run")
-    if "dmc" in result.runs:
-        return result.runs["dmc"]
-    return next(iter(result.runs.values()))
-
-
-def _unit(result) -> float:
-    u = float(getattr(result, "unit_m", 1.0) or 1.0)
-    return u if u > 0 else 1.0
-
-
-def _unit_name(result) -> str:
-    """How lengths are labelled: paper units, or mm on a seam (unit 1 mm)."""
-    return "mm" if abs(_unit(result) - 1e-3) < 1e-15 else "paper units"
-
-
-def _label(name: str) -> str:
-    return name.upper()
-
-
-def _mm_axis(ax, unit_m: float) -> None:
-    """A secondary y axis on the right in millimetres for an axis in paper units."""
-    f = unit_m * 1e3
-    sec = ax.secondary_yaxis("right", functions=(lambda v: v * f, lambda v: v / f))
-    sec.set_ylabel("mm")
-
-
-def _stacked_axes(fig: Figure):
-    return fig.subplots(3, 1, sharex=True)
-
-
-def _transient_s(result) -> float | None:
-    """The result's transient end (s), else ``scenario.run.transient_s``, else None."""
-    tr = getattr(result, "transient_s", None)
-    if tr is not None:
-        return float(tr)
-    try:
-        return float(result.scenario.run.transient_s)
-    except (AttributeError, TypeError, ValueError):
-        return None
-
-
-def _to_world(cell, p_task: np.ndarray) -> np.ndarray:
-    T = np.asarray(cell.T_w_task, dtype=float)
-    return np.asarray(p_task, dtype=float) @ T[:3, :3].T + T[:3, 3]
-
 
 # --------------------------------------------------------------------------- fig. 4
 
@@ -122,7 +68,7 @@ def _instant_indices(t: np.ndarray, instants_s) -> list[int]:
     return sorted(dict.fromkeys(idx))
 
 
-def fig4_arms(result, path, instants_s=None) -> Path:
+def draw_fig4_arms(result, instants_s=None) -> Figure:
     """Fig. 4: both arms in 3D at a few instants, with the master-end and slave-tool paths.
 
     Drawn for the ``"dmc"`` run (else the first run).  ``instants_s`` are the
@@ -208,13 +154,18 @@ def fig4_arms(result, path, instants_s=None) -> Path:
     ax2.view_init(elev=22, azim=-60)
 
     fig.suptitle(f"Fig. 4  Master and slave arms during the task ({_label(run.controller)} run)")
-    return _save(fig, path)
+    return fig
+
+
+def fig4_arms(result, path, instants_s=None) -> Path:
+    """Write :func:`draw_fig4_arms` as a PNG at ``path``; returns the path."""
+    return _save(draw_fig4_arms(result, instants_s=instants_s), path)
 
 
 # --------------------------------------------------------------------------- fig. 5
 
 
-def fig5_prediction(result, path, max_fans: int = 8) -> Path:
+def draw_fig5_prediction(result, max_fans: int = 8) -> Figure:
     """Fig. 5: actual slave-tool trajectory vs the DMC's one-step prediction, per axis.
 
     Solid: actual y(k); dotted: one-step prediction y(k|k-1); thin grey: the
@@ -237,13 +188,13 @@ def fig5_prediction(result, path, max_fans: int = 8) -> Path:
             late = ok & (t[1:] >= tr - 1e-12) if tr is not None else None
             if late is not None and late.any():
                 rms_late = float(np.sqrt(np.mean(np.sum(d[late] ** 2, axis=1)))) * 1e3
-                pred_label += f", {rms_late:.2g} mm after {tr:g} s"
+                pred_label += f", {rms_late:.2g} mm after {_fmt_s(tr)} s"
     snaps = dict(getattr(run, "prediction_snapshots", {}) or {})
     keys = sorted(snaps)
     if len(keys) > max_fans > 0:
         keys = [keys[i] for i in np.unique(np.linspace(0, len(keys) - 1, max_fans).round().astype(int))]
 
-    fig = _new_figure(9.0, 8.0, left=0.1, right=0.9, bottom=0.07, top=0.94, hspace=0.08)
+    fig = _new_figure(9.0, 8.0, left=0.1, right=_right(result), bottom=0.07, top=0.94, hspace=0.08)
     axs = _stacked_axes(fig)
     for i, ax in enumerate(axs):
         ax.plot(t, run.reference[:, i] / unit, color=C_REF, lw=0.8, label="reference")
@@ -263,197 +214,159 @@ def fig5_prediction(result, path, max_fans: int = 8) -> Path:
     axs[1].legend(loc="center right", fontsize=8, ncol=1)
     note = "" if has_pred else f" (no prediction in the {_label(run.controller)} run)"
     fig.suptitle(f"Fig. 5  Actual and DMC-predicted slave trajectory{note}")
-    return _save(fig, path)
+    return fig
+
+
+def fig5_prediction(result, path, max_fans: int = 8) -> Path:
+    """Write :func:`draw_fig5_prediction` as a PNG at ``path``; returns the path."""
+    return _save(draw_fig5_prediction(result, max_fans=max_fans), path)
 
 
 # --------------------------------------------------------------------------- fig. 6
 
 
-def fig6_dmc_vs_pid(result, path, window_s: float = FIG6_WINDOW_S) -> Path:
-    """Fig. 6: reference, DMC and PID slave-tool positions over the first ``window_s`` (1 s).
+def draw_fig6_dmc_vs_pid(result, window_s: float = FIG6_WINDOW_S) -> Figure:
+    """Fig. 6: the reference and every run's slave-tool position over the first ``window_s`` (1 s).
 
-    If the result has no ``"pid"`` run only DMC (or the first run) is drawn and
-    the title says so.
+    The DMC run (else the first) solid, PID dashed, any other run in its own
+    colour; the title names the controllers drawn (the paper's "DMC vs PID"
+    when those two ran, and says so when there is only one run).  When a run
+    controls the pose, a fourth panel shows each run's orientation error
+    (deg), where pose and position-only control differ.
     """
     main = _main_run(result)
     unit = _unit(result)
-    pid = result.runs.get("pid")
-    if pid is main:
-        pid = None
+    runs = [main] + [r for r in result.runs.values() if r is not main]
     t = np.asarray(main.t_s, dtype=float)
     n = int(np.searchsorted(t, t[0] + window_s + 1e-9))
     n = max(n, 2)
 
-    fig = _new_figure(9.0, 8.0, left=0.1, right=0.9, bottom=0.07, top=0.94, hspace=0.08)
-    axs = _stacked_axes(fig)
-    for i, ax in enumerate(axs):
+    rot = any(getattr(r, "outputs", "position") == "pose" for r in runs) and all(
+        getattr(r, "orientation_error_rad", None) is not None for r in runs
+    )
+    if rot:
+        fig = _new_figure(9.0, 10.0, left=0.1, right=_right(result), bottom=0.06, top=0.95, hspace=0.08)
+        axs = fig.subplots(4, 1, sharex=True)
+        for j, r in enumerate(runs):
+            col, ls = _run_style(r.controller, j)
+            m = min(n, len(r.t_s))
+            axs[3].plot(r.t_s[:m], np.degrees(r.orientation_error_rad[:m]), color=col, lw=1.4, ls=ls,
+                        label=_label(r.controller))
+        axs[3].set_ylabel("orientation\nerror (deg)")
+        axs[3].grid(True, alpha=0.3)
+        axs[3].legend(loc="best", fontsize=8)
+    else:
+        fig = _new_figure(9.0, 8.0, left=0.1, right=_right(result), bottom=0.07, top=0.94, hspace=0.08)
+        axs = _stacked_axes(fig)
+    for i, ax in enumerate(axs[:3]):
         ax.plot(t[:n], main.reference[:n, i] / unit, color=C_REF, lw=2.5, alpha=0.8, label="reference")
-        ax.plot(t[:n], main.actual[:n, i] / unit, color=C_DMC, lw=1.4, label=_label(main.controller))
-        if pid is not None:
-            m = min(n, len(pid.t_s))
-            ax.plot(pid.t_s[:m], pid.actual[:m, i] / unit, color=C_PID, lw=1.4, ls="--", label="PID")
+        for j, r in enumerate(runs):
+            col, ls = _run_style(r.controller, j)
+            m = min(n, len(r.t_s))
+            ax.plot(r.t_s[:m], r.actual[:m, i] / unit, color=col, lw=1.4, ls=ls, label=_label(r.controller))
         ax.set_ylabel(f"{AXES[i]} ({_unit_name(result)})")
         ax.grid(True, alpha=0.3)
         _mm_axis(ax, unit)
     axs[-1].set_xlabel("time (s)")
     axs[-1].set_xlim(t[0], t[n - 1])
     axs[0].legend(loc="best", fontsize=8)
-    if pid is not None:
+    names = [r.controller for r in runs]
+    if "dmc" in names and "pid" in names and len(names) == 2:
         title = f"Fig. 6  DMC vs PID tracking, first {window_s:g} s"
-    else:
+    elif len(runs) > 1:
+        title = f"Fig. 6  {' vs '.join(_label(c) for c in names)} tracking, first {window_s:g} s"
+    else:  # the paper's comparison needs both; a seam preset runs one controller on purpose
         missing = "PID" if "pid" not in result.runs else "DMC"
-        title = f"Fig. 6  {_label(main.controller)} tracking, first {window_s:g} s (no {missing} run in this result)"
+        note = f" (no {missing} run in this result)" if _unit_name(result) != "mm" else ""
+        title = f"Fig. 6  {_label(main.controller)} tracking, first {window_s:g} s{note}"
     fig.suptitle(title)
-    return _save(fig, path)
+    return fig
+
+
+def fig6_dmc_vs_pid(result, path, window_s: float = FIG6_WINDOW_S) -> Path:
+    """Write :func:`draw_fig6_dmc_vs_pid` as a PNG at ``path``; returns the path."""
+    return _save(draw_fig6_dmc_vs_pid(result, window_s=window_s), path)
 
 
 # --------------------------------------------------------------------------- fig. 7
 
 
-def fig7_error(result, path) -> Path:
+def draw_fig7_error(result) -> Figure:
     """Fig. 7: tracking error reference - actual per axis, with the paper's +-0.05 band.
 
-    DMC solid (PID dashed if present); the band is drawn as horizontal dashed
-    lines and the end of the transient (``scenario.run.transient_s``) as a
-    vertical line.  The left column shows the whole run, the right column the
-    steady part after the transient on a scale that makes the band visible.
+    DMC solid (PID dashed if present); on the paper path the band is drawn as
+    horizontal dashed lines; the end of the transient
+    (``scenario.run.transient_s``) is a vertical line.  The left column shows
+    the whole run; a right column shows the steady part after the transient,
+    on a scale that makes the band visible, when it adds something: always on
+    the paper path, elsewhere only when the whole run's error is at least
+    ``ZOOM_GAIN`` times the steady one on some axis (on a seam whose start
+    ramp is short the two columns would be the same plot).
     """
     main = _main_run(result)
     unit = _unit(result)
     runs = [main] + [r for r in result.runs.values() if r is not main]
-    styles = {"dmc": (C_DMC, "-"), "pid": (C_PID, "--")}
-    extra = ["tab:green", "tab:purple", "tab:brown"]
     tr = _transient_s(result)
-
-    fig = _new_figure(12.0, 8.0, left=0.07, right=0.93, bottom=0.07, top=0.91, hspace=0.08, wspace=0.12)
-    axs = fig.subplots(3, 2, sharex="col", gridspec_kw={"width_ratios": [1.0, 1.3]})
     paper_path = _unit_name(result) != "mm"  # the paper's band means nothing on a seam
     band = PAPER_BAND_UNITS if paper_path else 0.0
+
+    errors = []  # [axis][run] -> (t, e)
+    zmax = np.full(3, band if paper_path else 1e-6)
+    full = np.zeros(3)
     for i in range(3):
-        ax_full, ax_zoom = axs[i]
-        zmax = band if paper_path else 1e-6
-        for j, r in enumerate(runs):
-            col, ls = styles.get(r.controller, (extra[j % len(extra)], "-."))
+        row = []
+        for r in runs:
             t = np.asarray(r.t_s, dtype=float)
             e = (np.asarray(r.reference, dtype=float)[:, i] - np.asarray(r.actual, dtype=float)[:, i]) / unit
-            for ax in (ax_full, ax_zoom):
-                ax.plot(t, e, color=col, ls=ls, lw=1.3, label=_label(r.controller))
-            if tr is not None:
-                after = t >= tr - 1e-12
-                if after.any():
-                    zmax = max(zmax, float(np.nanmax(np.abs(e[after]))))
-            if tr is None or not np.any(t >= tr - 1e-12):
-                zmax = max(zmax, float(np.nanmax(np.abs(e))))
-        for ax in (ax_full, ax_zoom):
+            row.append((t, e))
+            full[i] = max(full[i], float(np.nanmax(np.abs(e))) if e.size else 0.0)
+            after = t >= tr - 1e-12 if tr is not None else np.zeros(len(t), dtype=bool)
+            zmax[i] = max(zmax[i], float(np.nanmax(np.abs(e[after] if after.any() else e))) if e.size else 0.0)
+        errors.append(row)
+    zoom = paper_path or bool(np.any(full > ZOOM_GAIN * zmax))
+
+    if zoom:
+        fig = _new_figure(12.0, 8.0, left=0.07, right=0.93, bottom=0.07, top=0.91, hspace=0.08, wspace=0.12)
+        axs = fig.subplots(3, 2, sharex="col", gridspec_kw={"width_ratios": [1.0, 1.3]})
+    else:
+        fig = _new_figure(10.0, 8.0, left=0.09, right=0.96, bottom=0.07, top=0.92, hspace=0.08)
+        axs = fig.subplots(3, 1, sharex=True)[:, None]
+    tmax = max(float(r.t_s[-1]) for r in runs)
+    for i in range(3):
+        for j, (r, (t, e)) in enumerate(zip(runs, errors[i])):
+            col, ls = _run_style(r.controller, j)
+            for ax in axs[i]:
+                ax.plot(t, e, color=col, ls=ls, lw=1.3 if zoom else 0.9, label=_label(r.controller))
+        for ax in axs[i]:
             if paper_path:
                 ax.axhline(band, color="k", ls="--", lw=0.9, label=f"paper band \u00b1{band:g}")
                 ax.axhline(-band, color="k", ls="--", lw=0.9)
             ax.axhline(0.0, color="0.6", lw=0.6)
             if tr is not None:
-                ax.axvline(tr, color="tab:gray", ls="-.", lw=1.0, label=f"transient end {tr:.3g} s")
+                ax.axvline(tr, color="tab:gray", ls="-.", lw=1.0, label=f"transient end {_fmt_s(tr)} s")
             ax.grid(True, alpha=0.3)
-        ax_full.set_ylabel(f"e_{AXES[i]} ({_unit_name(result)})")
-        tmax = max(float(r.t_s[-1]) for r in runs)
-        t0 = tr if tr is not None else float(main.t_s[0])
-        ax_zoom.set_xlim(t0 - 0.02 * (tmax - t0), tmax)
-        ax_zoom.set_ylim(-1.3 * zmax, 1.3 * zmax)
-        _mm_axis(ax_zoom, unit)
-        ax_full.set_xlim(float(main.t_s[0]), tmax)
-    axs[0, 0].set_title("whole run", fontsize=10)
-    axs[0, 1].set_title("after the transient (zoomed)", fontsize=10)
-    axs[-1, 0].set_xlabel("time (s)")
-    axs[-1, 1].set_xlabel("time (s)")
-    axs[0, 1].legend(loc="upper right", fontsize=8, ncol=2)
-    fig.suptitle("Fig. 7  Tracking error (reference \u2212 actual)"
-                 + ("" if "pid" in result.runs else " (no PID run in this result)"))
-    return _save(fig, path)
+        axs[i, 0].set_ylabel(f"e_{AXES[i]} ({_unit_name(result)})")
+        axs[i, 0].set_xlim(float(main.t_s[0]), tmax)
+        if zoom:
+            ax_zoom = axs[i, 1]
+            t0 = tr if tr is not None else float(main.t_s[0])
+            ax_zoom.set_xlim(t0 - 0.02 * (tmax - t0), tmax)
+            ax_zoom.set_ylim(-1.3 * zmax[i], 1.3 * zmax[i])
+            _mm_axis(ax_zoom, unit)
+    for ax in axs[-1]:
+        ax.set_xlabel("time (s)")
+    if zoom:
+        axs[0, 0].set_title("whole run", fontsize=10)
+        axs[0, 1].set_title("after the transient (zoomed)", fontsize=10)
+    axs[0, -1].legend(loc="upper right", fontsize=8, ncol=2)
+    note = " (no PID run in this result)" if paper_path and len(runs) == 1 and "pid" not in result.runs else ""
+    fig.suptitle("Fig. 7  Tracking error (reference \u2212 actual)" + note)
+    return fig
 
 
-# --------------------------------------------------------------------------- fig. 8
-
-
-def fig8_limits(result, path) -> Path:
-    """Commands against their limits, and the torch orientation error, for every run.
-
-    Top: the fastest command axis, |du|/T (m/s), with the scenario's torch
-    speed limit; middle: the fastest joint command (rad/s) with the joint speed
-    limit; bottom: the angle between torch and its desired orientation (deg).
-    """
-    sc = getattr(result, "scenario", None)
-    lim = getattr(sc, "limits", None)
-    T = float(result.period_s)
-    fig = _new_figure(9.0, 8.0, left=0.13, right=0.95, bottom=0.07, top=0.93, hspace=0.12)
-    axs = _stacked_axes(fig)
-    colors = [C_DMC, "tab:green", C_PID, "tab:purple", "tab:brown"]
-    for j, (name, r) in enumerate(result.runs.items()):
-        col = colors[j % len(colors)]
-        t = np.asarray(r.t_s, dtype=float)
-        cmd = np.asarray(r.command, dtype=float)[:-1]
-        v = np.abs(np.diff(cmd, axis=0)).max(axis=1) / T
-        axs[0].plot(t[1:-1], np.maximum(v, 1e-3), color=col, lw=1.1, label=_label(name))
-        qc = getattr(r, "q_slave_command", None)
-        if qc is not None:
-            qd = np.abs(np.diff(np.asarray(qc)[:-1], axis=0)).max(axis=1) / T
-            axs[1].plot(t[1:-1], np.maximum(qd, 1e-3), color=col, lw=1.1, label=_label(name))
-        oe = getattr(r, "orientation_error_rad", None)
-        if oe is not None:
-            axs[2].plot(t, np.degrees(oe), color=col, lw=1.1, label=_label(name))
-    if lim is not None and getattr(lim, "slave_speed_m_s", None) is not None:
-        axs[0].axhline(lim.slave_speed_m_s, color="k", ls="--", lw=1.0, label="torch speed limit")
-    vmax = getattr(getattr(sc, "servo", None), "max_velocity_rad_s", None)
-    if vmax is not None:
-        axs[1].axhline(vmax, color="k", ls="--", lw=1.0, label="joint speed limit")
-    for ax in axs[:2]:
-        ax.set_yscale("log")
-        ax.set_ylim(bottom=1e-2)
-    axs[0].set_ylabel("max axis command\nspeed (m/s)")
-    axs[1].set_ylabel("max joint command\nspeed (rad/s)")
-    axs[2].set_ylabel("orientation\nerror (deg)")
-    axs[-1].set_xlabel("time (s)")
-    for ax in axs:
-        ax.grid(True, alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="upper right", fontsize=8)
-    fig.suptitle("Commands against their limits, and torch orientation error")
-    return _save(fig, path)
-
-
-# --------------------------------------------------------------------------- fig. 9
-
-
-def fig9_seam_error(result, path) -> Path:
-    """Torch-to-seam errors along the seam: relative position (mm) and orientation (deg) against the distance welded (mm).
-
-    Only for a seam (``result.cell.seam_s_m``); the start ramp is shaded.
-    """
-    cell = getattr(result, "cell", None)
-    s_m = getattr(cell, "seam_s_m", None)
-    if s_m is None:
-        raise ValueError("not a seam scenario: no arc length to plot against")
-    tr = _transient_s(result)
-    fig = _new_figure(10.0, 6.5, left=0.1, right=0.96, bottom=0.09, top=0.92, hspace=0.12)
-    ax_p, ax_o = fig.subplots(2, 1, sharex=True)
-    colors = [C_DMC, "tab:green", C_PID, "tab:purple", "tab:brown"]
-    s_mm = np.asarray(s_m) * 1e3
-    for j, (name, r) in enumerate(result.runs.items()):
-        col = colors[j % len(colors)]
-        e = np.linalg.norm(np.asarray(r.reference) - np.asarray(r.actual), axis=1) * 1e3
-        ax_p.plot(s_mm, e, color=col, lw=1.0, label=_label(name))
-        if getattr(r, "orientation_error_rad", None) is not None:
-            ax_o.plot(s_mm, np.degrees(r.orientation_error_rad), color=col, lw=1.0, label=_label(name))
-    if tr is not None:
-        k = min(int(round(tr / float(result.period_s))), len(s_mm) - 1)
-        for ax in (ax_p, ax_o):
-            ax.axvspan(s_mm[0], s_mm[k], color="0.85", label="start ramp")
-    ax_p.set_ylabel("|torch - desired| (mm)")
-    ax_o.set_ylabel("orientation error (deg)")
-    ax_o.set_xlabel("distance along the seam (mm)")
-    for ax in (ax_p, ax_o):
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    name = getattr(getattr(result, "scenario", None), "name", "")
-    fig.suptitle(f"Torch error along the seam {name}".rstrip())
-    return _save(fig, path)
+def fig7_error(result, path) -> Path:
+    """Write :func:`draw_fig7_error` as a PNG at ``path``; returns the path."""
+    return _save(draw_fig7_error(result), path)
 
 
 # --------------------------------------------------------------------------- all
@@ -475,4 +388,26 @@ def write_figures(result, out_dir) -> dict[str, Path]:
     return {name: f(result, out / FIGURE_FILES[name]) for name, f in funcs.items()}
 
 
-__all__ = ["fig4_arms", "fig5_prediction", "fig6_dmc_vs_pid", "fig7_error", "fig8_limits", "fig9_seam_error", "write_figures", "FIGURE_FILES"]
+DRAW = {
+    "fig4_arms": draw_fig4_arms,
+    "fig5_prediction": draw_fig5_prediction,
+    "fig6_dmc_vs_pid": draw_fig6_dmc_vs_pid,
+    "fig7_error": draw_fig7_error,
+    "fig8_limits": draw_fig8_limits,
+    "fig9_seam_error": draw_fig9_seam_error,
+}
+
+
+def draw_figure(name: str, result, **kwargs) -> Figure:
+    """The :class:`~matplotlib.figure.Figure` of figure ``name`` (a key of ``FIGURE_FILES``), not written."""
+    if name not in DRAW:
+        raise ValueError(f"unknown figure {name!r}; choose one of {', '.join(DRAW)}")
+    return DRAW[name](result, **kwargs)
+
+
+__all__ = [
+    "ENVELOPE_POINTS", "FIGURE_FILES", "draw_figure", "envelope", "write_figures",
+    "fig4_arms", "fig5_prediction", "fig6_dmc_vs_pid", "fig7_error", "fig8_limits", "fig9_seam_error",
+    "draw_fig4_arms", "draw_fig5_prediction", "draw_fig6_dmc_vs_pid", "draw_fig7_error", "draw_fig8_limits",
+    "draw_fig9_seam_error",
+]

@@ -1,4 +1,10 @@
-"""The short summary table printed after a run (rich)."""
+"""The short summary table printed after a run (rich).
+
+On the paper path the table has the paper's columns (error in paper units and
+mm, overshoot and settling time of the initial steps).  On a seam there is no
+step to settle or overshoot and lengths are millimetres already, so the table
+shows the error in mm only (RMS over the run, max after the start ramp).
+"""
 
 from __future__ import annotations
 
@@ -9,11 +15,46 @@ def _fmt(v, spec: str = ".4f") -> str:
     return "-" if v is None else format(v, spec)
 
 
+def _is_seam(metrics: dict) -> bool:
+    return "seam" in metrics or metrics.get("units", {}).get("length") == "mm"
+
+
+def _tail_rows(t: Table, m: dict, ncols: int, mm: bool) -> None:
+    """The orientation, QP and step-time rows of one controller (``ncols`` columns)."""
+    pad = [""] * (ncols - 4)
+    rot = m.get("orientation_error_deg")
+    if rot is not None:
+        t.add_row("", "rot (deg)", _fmt(rot["rms"], ".4f"), _fmt(rot["max"], ".4f" if mm else ".5f"), *pad)
+    lim = m.get("limits", {})
+    if lim.get("qp_fallbacks"):
+        t.add_row("", "QP", f"{lim['qp_fallbacks']} fallbacks", "", *pad)
+    st = m.get("step_time_us", {})
+    med, p99 = st.get("median"), st.get("p99")
+    t.add_row("", "step", "-" if med is None else f"{med:.1f} us", "-" if p99 is None else f"p99 {p99:.1f} us",
+              *pad, end_section=True)
+
+
+def _seam_table(metrics: dict) -> Table:
+    tr = metrics["transient_s"]
+    t = Table(title=f"{metrics['scenario']}: error in mm, max after t >= {tr:.3g} s")
+    for col in ("ctrl", "axis", "RMS (mm)", "max (mm)"):
+        t.add_column(col, justify="left" if col in ("ctrl", "axis") else "right")
+    for name, m in metrics["controllers"].items():
+        for i, (ax, a) in enumerate(m["axes"].items()):
+            t.add_row(name if i == 0 else "", ax, _fmt(a["rms_error_mm"]), _fmt(a["max_abs_error_after_transient_mm"]))
+        rel = m["relative_position_error_mm"]
+        t.add_row("", "|torch-seam|", _fmt(rel["rms"]), _fmt(rel["max"]))
+        _tail_rows(t, m, 4, mm=True)
+    return t
+
+
 def summary_table(metrics: dict) -> Table:
     """One row per controller and axis, and one for the relative-position error and the step time."""
+    if _is_seam(metrics):
+        return _seam_table(metrics)
     units = metrics["units"]
     tr = metrics["transient_s"]
-    scale = "lengths in mm" if units.get("length") == "mm" else f"1 paper unit = {units['paper_unit_m'] * 1e3:g} mm"
+    scale = f"1 paper unit = {units['paper_unit_m'] * 1e3:g} mm"
     t = Table(title=f"{metrics['scenario']}: slave tracking ({scale}; max after t >= {tr:.3g} s)")
     for col in ("ctrl", "axis", "RMS (unit)", "max (unit)", "max (mm)", "overshoot", "settle (s)"):
         t.add_column(col, justify="left" if col in ("ctrl", "axis") else "right")
@@ -29,13 +70,6 @@ def summary_table(metrics: dict) -> Table:
                 _fmt(a["settling_time_s"], ".3f"),
             )
         rel = m["relative_position_error"]
-        st = m["step_time_us"]
         t.add_row("", "|rel|", _fmt(rel["rms"]), _fmt(rel["max"], ".5f"), _fmt(m["relative_position_error_mm"]["max"], ".3f"), "", "")
-        rot = m.get("orientation_error_deg")
-        if rot is not None:
-            t.add_row("", "rot (deg)", _fmt(rot["rms"]), _fmt(rot["max"], ".5f"), "", "", "")
-        lim = m.get("limits", {})
-        if lim.get("qp_fallbacks"):
-            t.add_row("", "QP", f"{lim['qp_fallbacks']} fallbacks", "", "", "", "")
-        t.add_row("", "step", f"{st['median']:.1f} us", f"p99 {st['p99']:.1f} us", "", "", "", end_section=True)
+        _tail_rows(t, m, 7, mm=False)
     return t

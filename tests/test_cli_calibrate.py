@@ -114,8 +114,8 @@ def test_simulate_human_output_prints_truth(tmp_path, capsys):
     [
         (None, ["nope.csv", "no such file"]),
         ("", ["points.csv", "empty file"]),
-        ("x_mb,y_mb,z_mb,x_sb,y_sb\n", ["points.csv", "missing column z_sb"]),
-        (",".join(COLUMNS) + "\n1,2,3,4,5,6\n1,2,x,4,5,6\n", ["points.csv", "row 2", "column z_mb", "'x' is not a number"]),
+        ("x_mb,y_mb,z_mb,x_sb,y_sb\n", ["points.csv", "missing column 'z_sb'"]),
+        (",".join(COLUMNS) + "\n1,2,3,4,5,6\n1,2,x,4,5,6\n", ["points.csv", "row 2", "column 'z_mb'", "not a number: 'x'"]),
         (",".join(COLUMNS) + "\n0,0,0,0,0,0\n1,1,1,1,1,1\n2,2,2,2,2,2\n", ["points.csv", "collinear"]),
     ],
     ids=["missing-file", "empty", "missing-column", "non-number", "collinear"],

@@ -327,6 +327,14 @@ def test_points_csv_round_trip_exact(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["pts.csv"]  # no temp file left
 
 
+def test_points_csv_unknown_column_is_refused(tmp_path):
+    """One behaviour for every CSV file: a column nobody reads is an error naming it (x_mm read as metres)."""
+    f = tmp_path / "pts.csv"
+    f.write_text(HEADER.strip() + ",x_mm\n" + GOOD.replace("\n", ",1\n"), encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"pts.csv: header \(line 1\) column 7: unknown column 'x_mm'"):
+        read_points_csv(f)
+
+
 def test_points_csv_any_column_order_extra_columns_comments(tmp_path):
     f = tmp_path / "pts.csv"
     f.write_text(
@@ -352,18 +360,18 @@ GOOD = "0.1,0,0,0.1,0,0\n0,0.2,0,0,0.2,0\n0,0,0.3,0,0,0.3\n"
     [
         ("", ["empty file"]),
         ("\n\n", ["empty file"]),
-        ("x_mb,y_mb,z_mb,x_sb,y_sb\n1,2,3,4,5\n", ["missing column z_sb"]),
-        (HEADER.replace("y_mb", "ymb") + GOOD, ["missing column y_mb"]),
-        (HEADER + GOOD + "0.1,0.1,abc,0.1,0.1,0.1\n", ["row 4", "line 5", "column z_mb", "'abc' is not a number"]),
-        (HEADER + "0.1,0.1,0.1,nan,0.1,0.1\n" + GOOD, ["row 1", "column x_sb", "not a finite number"]),
-        (HEADER + GOOD + "1,2,3,4,5,-inf\n", ["row 4", "column z_sb", "not a finite number"]),
-        (HEADER + "0.1,0.1,0.1,0.1,,0.1\n" + GOOD, ["row 1", "column y_sb", "missing value"]),
-        (HEADER + GOOD + "0.1,0.1,0.1\n", ["row 4", "column x_sb", "missing value"]),
+        ("x_mb,y_mb,z_mb,x_sb,y_sb\n1,2,3,4,5\n", ["missing column 'z_sb'"]),
+        (HEADER.replace("y_mb", "ymb") + GOOD, ["unknown column 'ymb'", "allowed"]),
+        (HEADER + GOOD + "0.1,0.1,abc,0.1,0.1,0.1\n", ["row 4", "line 5", "column 'z_mb'", "not a number: 'abc'"]),
+        (HEADER + "0.1,0.1,0.1,nan,0.1,0.1\n" + GOOD, ["row 1", "column 'x_sb'", "not a finite number"]),
+        (HEADER + GOOD + "1,2,3,4,5,-inf\n", ["row 4", "column 'z_sb'", "not a finite number"]),
+        (HEADER + "0.1,0.1,0.1,0.1,,0.1\n" + GOOD, ["row 1", "column 'y_sb'", "missing value"]),
+        (HEADER + GOOD + "0.1,0.1,0.1\n", ["row 4", "3 values", "6 columns"]),
         (HEADER + GOOD + "1,2,3,4,5,6,7\n", ["row 4", "7 values", "6 columns"]),
         (HEADER, ["0 point(s)", "at least 3"]),
         (HEADER + "1,2,3,4,5,6\n0,0,0,1,1,1\n", ["2 point(s)", "at least 3"]),
-        (HEADER.replace("z_sb", "x_mb"), ["missing column z_sb"]),
-        ("x_mb,x_mb,y_mb,z_mb,x_sb,y_sb,z_sb\n", ["x_mb appears 2 times"]),
+        (HEADER.replace("z_sb", "x_mb"), ["column 'x_mb' appears 2 times"]),
+        ("x_mb,x_mb,y_mb,z_mb,x_sb,y_sb,z_sb\n", ["column 'x_mb' appears 2 times"]),
     ],
     ids=[
         "empty", "blank-lines", "missing-column", "misspelt-column", "non-number", "nan", "inf",

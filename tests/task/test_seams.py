@@ -273,12 +273,12 @@ def test_csv_rpy_overrides_normal_and_slerps(tmp_path):
         ("x,y\n0,0\n1,0\n", ["header", "missing column 'z'"]),
         ("x,y,z,roll\n0,0,0,0\n1,0,0,0\n", ["header", "pitch, yaw"]),
         ("x,y,z,w\n0,0,0,0\n1,0,0,0\n", ["header", "column 4", "unknown column 'w'"]),
-        ("x,y,z,x\n0,0,0,0\n1,0,0,0\n", ["column 4", "duplicate column 'x'"]),
+        ("x,y,z,x\n0,0,0,0\n1,0,0,0\n", ["column 'x' appears 2 times"]),
         ("x,y,z\n0,0,0\n1,abc,0\n", ["data row 2", "line 3", "column 'y'", "not a number: 'abc'"]),
-        ("x,y,z\n0,0,0\n1,,0\n", ["data row 2", "column 'y'", "not a number: ''"]),
-        ("x,y,z\n0,0,nan\n1,0,0\n", ["data row 1", "line 2", "column 'z'", "not finite"]),
-        ("x,y,z,roll,pitch,yaw\n0,0,0,0,0,0\n1,0,0,0,inf,0\n", ["data row 2", "column 'pitch'", "not finite"]),
-        ("x,y,z\n0,0,0\n1,0\n", ["data row 2", "expected 3 fields, found 2"]),
+        ("x,y,z\n0,0,0\n1,,0\n", ["data row 2", "column 'y'", "missing value"]),
+        ("x,y,z\n0,0,nan\n1,0,0\n", ["data row 1", "line 2", "column 'z'", "not a finite number"]),
+        ("x,y,z,roll,pitch,yaw\n0,0,0,0,0,0\n1,0,0,0,inf,0\n", ["data row 2", "column 'pitch'", "not a finite number"]),
+        ("x,y,z\n0,0,0\n1,0\n", ["data row 2", "2 values but the header has 3 columns"]),
         ("x,y,z\n0,0,0\n", ["at least 2", "found 1"]),
         ("x,y,z\n", ["at least 2", "found 0"]),
         ("", ["empty file"]),
@@ -301,7 +301,7 @@ def test_csv_malformed(tmp_path, text, pieces):
 
 
 def test_csv_missing_file(tmp_path):
-    with pytest.raises(ConfigError, match="cannot read") as e:
+    with pytest.raises(ConfigError, match="no such file") as e:
         polyline_seam_from_csv(tmp_path / "nope.csv")
     assert "\n" not in str(e.value)
 

@@ -2,8 +2,9 @@
 
 Point file format (CSV, UTF-8, optional BOM): a header row that contains the
 six columns ``x_mb,y_mb,z_mb,x_sb,y_sb,z_sb`` (metres) in any order, then one
-touched point per row.  Extra columns (a point label, a note) are allowed and
-ignored; blank lines and lines whose first cell starts with ``#`` are skipped.
+touched point per row.  Other columns are refused, naming the column and the
+file (one behaviour for every CSV file, :mod:`dualarm.csvtable`); blank lines
+and lines whose first cell starts with ``#`` are skipped.
 Rows are numbered from 1 for the first data row ("row 4" is the fourth point),
 which is row index 3 in the arrays and in ``CalibrationResult.outliers``.
 
@@ -25,6 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dualarm.csvtable import read_table
 from dualarm.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -78,66 +80,17 @@ def _atomic_write_text(path, text: str) -> None:
 def read_points_csv(path) -> tuple[np.ndarray, np.ndarray]:
     """Read a point file (see the module docstring) -> ``(p_mb, p_sb)``, each (N, 3) in metres.
 
-    Extra columns are ignored.  Raises ConfigError with a one-line message naming
-    the file, the data row (1-based, with its line number) and the column for:
-    a missing file, an empty file, a missing or duplicated column, a missing or
-    non-numeric value, NaN or infinity, a row with more values than the header,
-    and fewer than 3 points.
+    Read by :func:`dualarm.csvtable.read_table`: columns in any order, other
+    columns are refused (naming the column and the file).  Raises ConfigError
+    with a one-line message naming the file, the data row (1-based, with its
+    line number) and the column for: a missing file, an empty file, a missing,
+    unknown or repeated column, a missing or non-numeric value, NaN or
+    infinity, a row with a different number of values than the header, and
+    fewer than 3 points.
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise _err(f"{p}: no such file", "points") from None
-    except IsADirectoryError:
-        raise _err(f"{p}: is a directory, not a CSV file", "points") from None
-    except UnicodeDecodeError:
-        raise _err(f"{p}: not a UTF-8 text file", "points") from None
-    except OSError as exc:
-        raise _err(f"{p}: cannot read ({exc.strerror or exc})", "points") from None
-    lines = []  # (line number where the row starts, cells) of the non-blank, non-comment rows
-    reader = csv.reader(io.StringIO(text))
-    start = 1
-    try:
-        for row in reader:
-            if any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
-                lines.append((start, row))
-            start = reader.line_num + 1
-    except csv.Error as exc:
-        raise _err(f"{p}: line {reader.line_num}: not valid CSV ({exc})", "points") from None
-    if not lines:
-        raise _err(f"{p}: empty file (expected a header with the columns {','.join(COLUMNS)})", "points")
-    header_line, header = lines[0]
-    names = [h.strip() for h in header]
-    for c in COLUMNS:
-        if c not in names:
-            raise _err(
-                f"{p}: missing column {c} (the header must contain {','.join(COLUMNS)}; found {','.join(names)})",
-                c,
-            )
-    col = {}
-    for c in COLUMNS:
-        where = [j for j, h in enumerate(names) if h == c]
-        if len(where) > 1:
-            raise _err(f"{p}: column {c} appears {len(where)} times in the header", c)
-        col[c] = where[0]
-    data = np.empty((len(lines) - 1, 6))
-    for k, (line, row) in enumerate(lines[1:]):
-        where = f"{p}: row {k + 1} (line {line})"
-        if len(row) > len(names):
-            raise _err(f"{where}: {len(row)} values but the header has {len(names)} columns", "points")
-        for j, c in enumerate(COLUMNS):
-            i = col[c]
-            cell = row[i].strip() if i < len(row) else ""
-            if not cell:
-                raise _err(f"{where}, column {c}: missing value", c)
-            try:
-                v = float(cell)
-            except ValueError:
-                raise _err(f"{where}, column {c}: {cell!r} is not a number", c) from None
-            if not math.isfinite(v):
-                raise _err(f"{where}, column {c}: {cell!r} is not a finite number", c)
-            data[k, j] = v
+    t = read_table(path, required=COLUMNS, field="points")
+    p = t.path
+    data = t.stack(COLUMNS)
     if data.shape[0] < 3:
         raise _err(f"{p}: {data.shape[0]} point(s), need at least 3 (not on one line)", "points")
     return data[:, :3].copy(), data[:, 3:].copy()

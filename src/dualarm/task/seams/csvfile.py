@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import csv
-import math
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from dualarm.csvtable import read_table
 from dualarm.errors import ConfigError
 from dualarm.task.seams._common import _EPS_M, _MIN_NORMAL_SIN, _frozen, _unit3
 from dualarm.task.seams.geometry import (
@@ -31,7 +30,8 @@ def polyline_seam_from_csv(path, frame=None, *, normal=(0.0, 0.0, 1.0), smooth: 
     optionally all three of ``roll,pitch,yaw`` (degrees, the convention of
     :func:`dualarm.coordination.frames.transform`: R = Rz(yaw) Ry(pitch)
     Rx(roll)); column order is free, names are case-insensitive, other
-    columns are errors (nothing is silently ignored); blank lines are skipped.
+    columns are errors (nothing is silently ignored); blank lines and ``#``
+    rows are skipped (:func:`dualarm.csvtable.read_table`).
     Without rpy the surface normal is ``normal``; with rpy the orientation of
     each row is interpolated over arc length with :class:`~scipy.spatial.
     transform.Slerp` and its z axis, made orthogonal to the tangent, is the
@@ -51,56 +51,14 @@ def polyline_seam_from_csv(path, frame=None, *, normal=(0.0, 0.0, 1.0), smooth: 
     a row repeating the previous point, zero total length, a normal parallel
     to a segment.
     """
-    path = Path(path)
-    where = str(path)
+    where = str(Path(path))
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(f"cannot read the seam file ({type(e).__name__}: {e})".replace("\n", " "), where) from None
-
-    rows = [(line_no, r) for line_no, r in _csv_rows(text) if any(c.strip() for c in r)]
-    if not rows:
-        raise ConfigError("empty file: expected a header row with columns x,y,z", where)
-    header_line, header = rows[0]
-    names = [c.strip().lower() for c in header]
-    for i, name in enumerate(names):
-        if name not in _XYZ + _RPY:
-            raise ConfigError(
-                f"header (line {header_line}) column {i + 1}: unknown column {header[i].strip()!r} "
-                "(allowed: x, y, z, roll, pitch, yaw)",
-                where,
-            )
-        if names.index(name) != i:
-            raise ConfigError(f"header (line {header_line}) column {i + 1}: duplicate column {name!r}", where)
-    for name in _XYZ:
-        if name not in names:
-            raise ConfigError(f"header (line {header_line}): missing column {name!r} (found: {', '.join(names)})", where)
-    given_rpy = [n for n in _RPY if n in names]
-    if given_rpy and len(given_rpy) != 3:
-        missing = [n for n in _RPY if n not in names]
-        raise ConfigError(
-            f"header (line {header_line}): columns {', '.join(given_rpy)} need {', '.join(missing)} too "
-            "(roll, pitch, yaw go together)",
-            where,
-        )
-    has_rpy = bool(given_rpy)
-    cols = list(_XYZ + (_RPY if has_rpy else ()))
-    idx = [names.index(c) for c in cols]
-
-    values = np.empty((len(rows) - 1, len(cols)))
-    for k, (line_no, r) in enumerate(rows[1:]):
-        row_id = f"data row {k + 1} (line {line_no})"
-        if len(r) != len(names):
-            raise ConfigError(f"{row_id}: expected {len(names)} fields, found {len(r)}", where)
-        for j, (col, i) in enumerate(zip(cols, idx)):
-            cell = r[i].strip()
-            try:
-                x = float(cell)
-            except ValueError:
-                raise ConfigError(f"{row_id}, column {col!r}: not a number: {cell!r}", where) from None
-            if not math.isfinite(x):
-                raise ConfigError(f"{row_id}, column {col!r}: not finite: {cell!r}", where)
-            values[k, j] = x
+        t = read_table(path, required=_XYZ, optional=_RPY, together=(_RPY,), field=where)
+    except ConfigError as exc:  # the seam's errors name the file as their field
+        raise ConfigError(str(exc), where, prefix=False) from None
+    has_rpy = t.has("roll")
+    values = t.stack(_XYZ + (_RPY if has_rpy else ()))
+    rows = [(t.header_line, None)] + [(line, None) for line in t.lines]  # rows[i][0]: file line of data row i
     if values.shape[0] < 2:
         raise ConfigError(f"needs at least 2 data rows (points), found {values.shape[0]}", where)
 
@@ -145,12 +103,6 @@ def polyline_seam_from_csv(path, frame=None, *, normal=(0.0, 0.0, 1.0), smooth: 
         normals = _slerp_normals(knot_s, R)
         _check_slerp_normals(normals, knot_s, P, chord, rows, where)
     return PolylineSeam(length_m=float(knot_s[-1]), points_m=_frozen(P), knot_s_m=_frozen(knot_s), normals=normals)
-
-
-def _csv_rows(text: str):
-    reader = csv.reader(text.splitlines())
-    for r in reader:
-        yield reader.line_num, r
 
 
 def _check_slerp_normals(normals: _SlerpNormal, knot_s, P, chord, rows, where: str) -> None:

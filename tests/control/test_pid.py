@@ -18,7 +18,7 @@ from dualarm.control.pid import (
     tuning_trajectory,
     ziegler_nichols_gains,
 )
-from dualarm.errors import ConfigError
+from dualarm.errors import ConfigError, MeasurementError
 
 T = 1e-3
 
@@ -331,7 +331,7 @@ def test_step_validation():
     pid = PID(1.0, 1.0, 0.0, T, n_axes=3)
     with pytest.raises(ConfigError, match="y_measured"):
         pid.step(np.zeros(2), np.zeros(3))
-    with pytest.raises(ConfigError, match="y_measured"):
+    with pytest.raises(MeasurementError, match=r"^y_measured\[1\] is nan$"):
         pid.step(np.array([0.0, np.nan, 0.0]), np.zeros(3))
     with pytest.raises(ConfigError, match="reference"):
         pid.step(np.zeros(3), np.zeros((4, 2)))

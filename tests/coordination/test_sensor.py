@@ -132,3 +132,84 @@ def test_estimator_orientation_deviation():
     e = MasterEndEstimator(True)
     e.update(5, m, lambda j: _pose(R_sensor), lambda j: np.zeros(3), lambda j: R_plan)
     np.testing.assert_allclose(e.deviation_R, dev, atol=1e-12)
+
+
+# ------------------------------------------------------- non-finite frames (fault injection)
+def test_a_non_finite_frame_is_dropped_and_counted_never_delivered():
+    cfg = SensorConfig(rate_hz=500.0, latency_s=0.004, noise_std_m=1e-5, dropout_probability=0.2)
+    clean, faulty = LaserSensor(cfg, T, seed=9), LaserSensor(cfg, T, seed=9)
+    faults = {10: [np.nan, 0.0, 0.0], 12: [0.0, np.inf, 0.0], 14: [0.0, 0.0, -np.inf], 16: [1e-3, -2e-3, 0.5e-3], 17: [np.nan] * 3}
+    faulty.set_frame_faults(faults)
+    got_clean, got_faulty = {}, {}
+    for k in range(400):
+        for s, got in ((clean, got_clean), (faulty, got_faulty)):
+            s.acquire(k, np.eye(4), [0.0, 0.0, 0.1], np.eye(3))
+            m = s.poll(k)
+            if m is not None:
+                got[m.acquired_k] = m.position_m
+    # the clean sensor's frames at the faulted samples (17 is off the 500 Hz rate: not acquired, no effect)
+    hit = [j for j in (10, 12, 14) if j in got_clean]
+    assert hit, "the seed must deliver some of the faulted frames"
+    for j in hit:
+        assert j not in got_faulty
+    assert faulty.non_finite == len(hit) and faulty.dropped == clean.dropped + len(hit)
+    assert clean.non_finite == 0 and faulty.acquired == clean.acquired
+    # a finite fault is an exact offset; every other frame is the clean one (the random numbers are not shifted)
+    if 16 in got_clean:
+        np.testing.assert_array_equal(got_faulty[16], got_clean[16] + np.array([1e-3, -2e-3, 0.5e-3]))
+    for j, p in got_faulty.items():
+        assert np.all(np.isfinite(p))
+        if j != 16:
+            np.testing.assert_array_equal(p, got_clean[j])
+    assert set(got_faulty) == set(got_clean) - set(hit)
+    # the faults survive reset (a repeated run sees them again), and can be cleared
+    faulty.reset()
+    assert faulty.non_finite == 0
+    offs = faulty.frame_fault_offsets(20)
+    assert np.isnan(offs[10, 0]) and np.isinf(offs[12, 1]) and not offs[:10].any()
+    faulty.set_frame_faults(None)
+    assert not faulty.frame_fault_offsets(20).any()
+
+
+def test_a_non_finite_orientation_is_dropped_too():
+    s = LaserSensor(SensorConfig(), T)
+    R = np.eye(3)
+    R[0, 1] = np.nan
+    s.acquire(0, np.eye(4), [0.0, 0.0, 0.1], R)
+    assert s.poll(0) is None and s.non_finite == 1 and s.dropped == 1
+
+
+@pytest.mark.parametrize(
+    "faults, match",
+    [({-1: [0, 0, 0]}, "integer >= 0"), ({1.5: [0, 0, 0]}, "integer >= 0"), ({3: [0, 0]}, "sample 3: offset must have 3")],
+)
+def test_frame_fault_validation(faults, match):
+    with pytest.raises(ConfigError, match=match) as ei:
+        LaserSensor(SensorConfig(), T).set_frame_faults(faults)
+    assert ei.value.field == "frame_faults"
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_estimator_refuses_a_non_finite_measurement_as_none(bad):
+    """A sensor that is not ours may deliver NaN: the estimator treats it as no measurement and stays finite."""
+    plan = lambda j: np.array([0.5, 0.0, 0.2]) + 1e-4 * j  # noqa: E731
+    pose = lambda j: np.eye(4)  # noqa: E731
+    outs = []
+    for kind in ("bad", "none"):
+        est = MasterEndEstimator(filter_hz=20.0, period_s=T)
+        for k in range(30):
+            meas = Measurement(k, plan(k) + np.array([1e-3, 0.0, 0.0]))
+            if k == 17:
+                meas = Measurement(k, np.array([bad, 0.0, 0.0])) if kind == "bad" else None
+            est.update(k, meas, pose, plan)
+        outs.append((est.deviation_m.copy(), est.rate_m_s.copy(), est.updates, est.rejected))
+    np.testing.assert_array_equal(outs[0][0], outs[1][0])
+    np.testing.assert_array_equal(outs[0][1], outs[1][1])
+    assert np.all(np.isfinite(outs[0][0])) and outs[0][2] == outs[1][2] == 29
+    assert (outs[0][3], outs[1][3]) == (1, 0)
+    # a non-finite orientation is refused the same way
+    est = MasterEndEstimator()
+    R = np.eye(3)
+    R[2, 2] = bad
+    est.update(0, Measurement(0, plan(0), R), pose, plan, lambda j: np.eye(3))
+    assert est.rejected == 1 and est.updates == 0 and np.all(np.isfinite(est.deviation_R))

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from dualarm import load_scenario, simulate
 from dualarm.coordination.frames import exp_so3, log_so3
 from dualarm.coordination.sensor import LaserSensor, SensorConfig
-from dualarm.errors import ConfigError, UnreachableTarget
+from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
 from dualarm.report.metrics import without_timing
 from dualarm.robot import JointServo
 from dualarm.sim import _fast_loop as fl
@@ -279,3 +279,61 @@ def test_single_thread_blas_restores_the_limits_after_overlapping_uses():
         t.join()
     assert all(all(n == 1 for n in x) for x in inside)
     assert blas_threads() == before
+
+
+# ------------------------------------------------------- non-finite laser frames and controller inputs
+#: frames corrupted on purpose (LaserSensor.set_frame_faults): NaN, inf, -inf, and one finite offset
+FRAME_FAULTS = {60: [np.nan, 0.0, 0.0], 61: [0.0, np.inf, 0.0], 62: [0.0, 0.0, -np.inf], 150: [np.nan] * 3,
+                151: [2e-4, 0.0, -1e-4], 300: [np.inf, np.nan, 0.0]}
+
+
+@pytest.mark.parametrize("controllers", [["dmc", "pid"], ["dmc:pose"]])
+def test_non_finite_frames_are_dropped_alike_by_both_engines(monkeypatch, controllers):
+    """A frame with a NaN or inf is a dropped measurement in both engines; the commands stay finite."""
+    from dualarm.sim import closed_loop
+
+    class FaultyLaser(LaserSensor):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.set_frame_faults(FRAME_FAULTS)
+
+    sc = _short("paper", 400, sensor={"latency_ms": 3.0, "noise_std_mm": 0.02, "deviation_filter_hz": 20.0})
+    clean = simulate(sc, controllers, engine="compiled")
+    monkeypatch.setattr(closed_loop, "LaserSensor", FaultyLaser)
+    py = simulate(sc, controllers, engine="python")
+    cp = simulate(sc, controllers, engine="compiled")
+    _same_runs(cp, py)
+    _same_metrics(without_timing(cp.metrics), without_timing(py.metrics))
+    n_bad = 5  # the NaN or inf frames; all acquired (1 kHz laser, no dropouts, in range)
+    for nm in controllers:
+        st, st0 = cp.runs[nm].sensor_stats, clean.runs[nm].sensor_stats
+        assert st["non_finite"] == n_bad and st0["non_finite"] == 0
+        assert st["dropped"] == st0["dropped"] + n_bad and st["acquired"] == st0["acquired"]
+        assert st["estimator_updates"] == st0["estimator_updates"] - n_bad
+        for f in ("command_full", "deviation_estimate", "q_slave_command", "actual") + (("predicted",) if "dmc" in nm else ()):
+            assert np.all(np.isfinite(getattr(cp.runs[nm], f))), f
+        # the run saw the faults (a dropped frame leaves the tracker to carry the estimate on), and nothing before them
+        d = np.abs(cp.runs[nm].deviation_estimate - clean.runs[nm].deviation_estimate).max(axis=1)
+        lat = 3  # samples: the first faulty frame would have been delivered at 63
+        assert d[: 60 + lat].max() == 0.0 and d[60 + lat :].max() > 0.0
+
+
+@pytest.mark.parametrize("ctrl", ["dmc", "pid"])
+def test_a_non_finite_controller_input_fails_alike_in_both_engines(ctrl):
+    """A NaN in the master's plan reaches the reference over the horizon: both engines refuse it at the same sample."""
+    sc = _short("paper", 200)
+    errs, ctrls = [], []
+    for engine in ("python", "compiled"):
+        cell, a = _cell_and_model(sc)
+        cell.master_plan[150, 0, 3] = np.nan  # first seen at sample 100, horizon row 49
+        c = make_controller(ctrl, cell, a)
+        with pytest.raises(MeasurementError) as ei:
+            run_loop(cell, c, ctrl, sc.seed, engine=engine)
+        errs.append(ei.value)
+        ctrls.append(c)
+    assert str(errs[0]) == str(errs[1]) == "reference[49, 0] is nan"
+    assert errs[0].argument == errs[1].argument == "reference"
+    # the controller took the samples before and refused this one, in both engines
+    assert ctrls[0].k == ctrls[1].k == 100
+    np.testing.assert_allclose(ctrls[1].u, ctrls[0].u, atol=1e-9)
+    assert np.all(np.isfinite(ctrls[1].u))

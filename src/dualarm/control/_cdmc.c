@@ -8,9 +8,10 @@
  * called from Python costs about 0.1 us against numba's 0.75 us of argument
  * handling, which was a quarter of DMC.step.
  *
- * step(ws, w, y) -> u (new float64 array of nu) or None when an argument is
- * not what the fast path takes (the caller converts and retries; nothing is
- * changed then).  ws: the flat workspace (float64, C-contiguous, layout of
+ * step(ws, w, y) -> u (new float64 array of nu), None when an argument is
+ * not what the fast path takes (the caller converts and retries), or False
+ * when y or w holds a value that is not finite (the caller raises
+ * MeasurementError); nothing is changed in either case.  ws: the flat workspace (float64, C-contiguous, layout of
  * _kernels.workspace_layout); w: reference y_r(k+1..k+P), float64 (P, ny)
  * C-contiguous; y: y(k), float64 (ny,).  Units those of the model (m here).
  */
@@ -74,6 +75,25 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
                    o_u = o_e + ny, o_d = o_u + nu, o_f = o_d + nu, o_r = o_f + PN;
     if (wsn < o_r + PN || start < 0 || start >= N)
         Py_RETURN_NONE;
+    /* a NaN or inf in y or w: refused before anything is changed.  x * 0 is +-0 for a finite x and
+       NaN otherwise, so the sums are 0 exactly when all are finite; four partial sums (the compiler
+       vectorises them) make it about 1 % of a sample, where a compare and branch per value cost 10 % */
+    {
+        double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+        const npy_intp n4 = PN - PN % 4;
+        for (npy_intp r = 0; r < n4; r += 4) {
+            s0 += w_in[r] * 0.0;
+            s1 += w_in[r + 1] * 0.0;
+            s2 += w_in[r + 2] * 0.0;
+            s3 += w_in[r + 3] * 0.0;
+        }
+        for (npy_intp r = n4; r < PN; r++)
+            s0 += w_in[r] * 0.0;
+        for (npy_intp o = 0; o < ny; o++)
+            s1 += y[o] * 0.0;
+        if ((s0 + s1) + (s2 + s3) != 0.0)
+            Py_RETURN_FALSE;
+    }
     double *pred = ws + o_p;
     const double *hs = ws + o_h, *A = ws + o_a, *amask = ws + o_am, *K = ws + o_k, *kmask = ws + o_km, *al = ws + o_al;
     double *e = ws + o_e, *u = ws + o_u, *du = ws + o_d, *fr = ws + o_f, *er = ws + o_r;
@@ -179,7 +199,7 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 
 static PyMethodDef methods[] = {
     {"step", (PyCFunction)(void (*)(void))step, METH_FASTCALL,
-     "step(ws, w, y) -> u or None: one DMC sample on the workspace (see dualarm.control._kernels.dmc_ws_step)."},
+     "step(ws, w, y) -> u, None or False: one DMC sample on the workspace (see dualarm.control._kernels.dmc_ws_step)."},
     {NULL, NULL, 0, NULL},
 };
 

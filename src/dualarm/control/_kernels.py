@@ -33,6 +33,8 @@ except ImportError:  # pragma: no cover - numba is a pinned dependency; this is 
 
 #: header slots of a DMC workspace: N, ny, nu, P, soften (0/1), ring start, h all ones (0/1)
 HEADER = 8
+#: :func:`dmc_ws_step`'s status: done, shapes or workspace not matching, a measurement or reference not finite
+STEP_OK, STEP_BAD_SHAPE, STEP_NON_FINITE = 0, -1, -2
 
 
 def workspace_layout(N: int, ny: int, nu: int, P: int) -> dict[str, slice]:
@@ -97,8 +99,10 @@ def time_major(v: np.ndarray, P: int, ny: int) -> np.ndarray:
 def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     """One DMC sample on workspace ``ws``; reference ``w_in`` (P, ny), measurement ``y`` (ny,).
 
-    Returns 0, or -1 (nothing changed) when the shapes do not match the
-    workspace or the workspace does not match its header.  On return the buffer part of ``ws`` holds the correction e,
+    Returns 0 (STEP_OK); -1 (STEP_BAD_SHAPE) when the shapes do not match
+    the workspace or the workspace does not match its header; -2
+    (STEP_NON_FINITE) when ``y`` or ``w_in`` holds a NaN or inf.  Nothing is
+    changed unless it returns 0.  On return the buffer part of ``ws`` holds the correction e,
     the new command u and move du, the corrected free response y_P0 and the
     (softened) reference minus it (both output-major).
 
@@ -144,6 +148,15 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     du = ws[o_d:o_f]
     fr = ws[o_f:o_r]
     er = ws[o_r : o_r + PN]
+    # a NaN or inf is refused before anything changes (x - x is 0 only for finite x; one vectorised pass)
+    bad = False
+    for o in range(ny):
+        bad |= (y[o] - y[o]) != 0.0
+    w_flat = w_in.reshape(PN)
+    for r in range(PN):
+        bad |= (w_flat[r] - w_flat[r]) != 0.0
+    if bad:
+        return -2
     # shift: the ring starts one later; the held last value overwrites the old first
     new = start + 1 if start + 1 < N else 0
     last_old = start - 1 if start > 0 else N - 1

@@ -607,6 +607,8 @@ class DualQP:
 ROW_CONST, ROW_U, ROW_FREE = 0, 1, 2
 #: exit code of the kernel for a reference or measurement of the wrong shape (nothing was changed)
 BAD_INPUT = -100
+#: exit code of the kernel for a reference or measurement with a NaN or inf (nothing was changed)
+NON_FINITE = -101
 
 # int header of the pack: sizes and flags, outputs, then float offsets of the DMC state and constants
 (_H_N, _H_NY, _H_NU, _H_P, _H_M, _H_NB, _H_SOFT, _H_ITLIM, _H_ITER, _H_HASDU, _H_HASLO, _H_HASHI,
@@ -781,7 +783,9 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
     """One QDMC sample on a :class:`QDMCPack` (F, I); returns the exit code (1: the QP's first move applied).
 
     ``w2`` (P, ny): the reference y_r(k+1..k+P); ``y`` (ny,): y(k).  Wrong
-    shapes return BAD_INPUT and change nothing.  Otherwise: the correction
+    shapes return BAD_INPUT, a NaN or inf in either returns NON_FINITE, and
+    neither changes anything (the working set of the warm start stays as it
+    was).  Otherwise: the correction
     e(k) = y(k) - y(k|k-1) and shift of the prediction (eq. 9-10, last value
     held), the (softened) reference minus the free response, one QP per
     block, and the move applied to the command and the prediction.  On a
@@ -796,6 +800,15 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
     if w2.shape[0] != P or w2.shape[1] != ny or y.shape[0] != ny:
         return BAD_INPUT
     PN = P * ny
+    # refused before anything changes: x - x is 0 only for finite x (no nnan/ninf in the fast-math flags)
+    bad = False
+    for o in range(ny):
+        bad |= (y[o] - y[o]) != 0.0
+    w_chk = w2.reshape(PN)
+    for r in range(PN):
+        bad |= (w_chk[r] - w_chk[r]) != 0.0
+    if bad:
+        return NON_FINITE
     NY = N * ny
     pred = F[I[_H_PRED] : I[_H_PRED] + NY]
     free = F[I[_H_FREE] : I[_H_FREE] + PN]
@@ -929,5 +942,5 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
     return status
 
 
-__all__ = ["BAD_INPUT", "DualQP", "HAVE_NUMBA", "INF", "INFEASIBLE", "ITERLIMIT", "OPTIMAL", "QDMCPack", "ROW_CONST",
+__all__ = ["BAD_INPUT", "DualQP", "HAVE_NUMBA", "INF", "INFEASIBLE", "ITERLIMIT", "NON_FINITE", "OPTIMAL", "QDMCPack", "ROW_CONST",
            "ROW_FREE", "ROW_U", "dual_solve", "factor_block", "qdmc_kernel", "sparse_rows"]

@@ -26,8 +26,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualarm.control._kernels import HAVE_NUMBA, dmc_workspace, dmc_ws_step, time_major, workspace_layout
-from dualarm.errors import ConfigError
+from dualarm.control._kernels import (
+    HAVE_NUMBA,
+    STEP_NON_FINITE,
+    dmc_workspace,
+    dmc_ws_step,
+    time_major,
+    workspace_layout,
+)
+from dualarm.errors import ConfigError, MeasurementError
 
 try:  # the optional C extension (setup.py); the numba kernel does the same arithmetic
     from dualarm.control._cdmc import step as _c_step
@@ -159,6 +166,10 @@ class DMC:
     Contract: :meth:`reset` clears every piece of state; :meth:`step` takes
     the measured output y(k) and the reference y_r(k+1..k+P) and returns the
     absolute command u(k).  ``reset(); run`` twice gives identical outputs.
+    A measurement or reference with a NaN or inf raises
+    :class:`~dualarm.errors.MeasurementError` and changes nothing (every
+    backend checks before it touches the state), so the next good sample
+    continues as if the bad one had never come.
     """
 
     def __init__(self, step_response, P: int, M: int, Q=1.0, R=1.0, h=None, alpha=0.0, backend: str = "auto"):
@@ -317,19 +328,25 @@ class DMC:
         return float(v[0]) if (self._siso and n == 1) else v
 
     def _measurement(self, y_measured) -> np.ndarray:
-        """y(k) as a float (ny,) array, checked."""
+        """y(k) as a float (ny,) array, checked (shape, then finite: MeasurementError)."""
         y = y_measured
-        if type(y) is np.ndarray and y.shape == (self.ny,) and y.dtype == np.float64:
-            return y
-        y = np.asarray(y_measured, dtype=float).reshape(-1)
-        if y.shape != (self.ny,):
-            raise ConfigError(f"must have {self.ny} elements, got {y.size}", "y_measured")
+        if not (type(y) is np.ndarray and y.shape == (self.ny,) and y.dtype == np.float64):
+            y = np.asarray(y_measured, dtype=float).reshape(-1)
+            if y.shape != (self.ny,):
+                raise ConfigError(f"must have {self.ny} elements, got {y.size}", "y_measured")
+        if not np.isfinite(y).all():
+            MeasurementError.check("y_measured", y_measured)
         return y
 
-    def _free_response(self, y_measured) -> np.ndarray:
-        """Feedback correction (eq. 9-10) and shift; returns the full free response (N*ny,)."""
+    def _refuse(self, y_measured, reference):
+        """A kernel found a value that is not finite: raise the error that names it (nothing was changed)."""
+        self._measurement(y_measured)
+        self._reference(reference)
+        raise MeasurementError("y_measured or reference is not finite")  # pragma: no cover - named above
+
+    def _free_response(self, y: np.ndarray) -> np.ndarray:
+        """Feedback correction (eq. 9-10) and shift for the checked y(k); returns the full free response (N*ny,)."""
         ny = self.ny
-        y = self._measurement(y_measured)
         pred = self._pred
         # e(k) = y(k) - y(k|k-1): the first block is the prediction for now
         e = y - pred[:ny]
@@ -342,28 +359,38 @@ class DMC:
         return free
 
     def _reference(self, reference) -> np.ndarray:
+        """y_r(k+1..k+P) as a time-major (P*ny,) array, checked (shape, then finite: MeasurementError)."""
         r = np.asarray(reference, dtype=float)
         P, ny = self.P, self.ny
         if r.shape == (P, ny) or (ny == 1 and r.shape == (P,)):
-            return r.reshape(P * ny)
-        if r.shape == (ny,) or r.ndim == 0:  # a constant set point
-            return np.tile(np.broadcast_to(r, (ny,)), P)
-        raise ConfigError(f"must have shape ({P}, {ny}), got {r.shape}", "reference")
+            out = r.reshape(P * ny)
+        elif r.shape == (ny,) or r.ndim == 0:  # a constant set point
+            out = np.tile(np.broadcast_to(r, (ny,)), P)
+        else:
+            raise ConfigError(f"must have shape ({P}, {ny}), got {r.shape}", "reference")
+        if not np.isfinite(r).all():
+            MeasurementError.check("reference", r)
+        return out
 
     def step(self, y_measured, reference):
         """One control sample: returns the absolute command u(k).
 
         ``y_measured`` is y(k), shape (ny,) or scalar; ``reference`` is
         y_r(k+1..k+P), shape (P, ny) or (P,) (a (ny,) set point is repeated).
+        A NaN or inf in either raises :class:`~dualarm.errors.MeasurementError`
+        (``y_measured[2] is nan``) and leaves the controller as it was.
         """
         ws = self._ws
         if ws is not None:
             c_step = self._c_step
             if c_step is not None:
-                u = c_step(ws, reference, y_measured)  # None: not float64 C arrays of the right shapes
+                # u; None: not float64 C arrays of the right shapes; False: not finite (nothing changed)
+                u = c_step(ws, reference, y_measured)
                 if u is not None:
-                    self.k += 1
-                    return float(u[0]) if self._siso else u
+                    if u is not False:
+                        self.k += 1
+                        return float(u[0]) if self._siso else u
+                    self._refuse(y_measured, reference)
             # the compiled sample (see dualarm.control._kernels); float64 (P, ny)
             # reference and (ny,) measurement go straight in, the rest is converted
             try:
@@ -371,26 +398,32 @@ class DMC:
             except TypeError:
                 rc = -1
             if rc:
-                # fresh writeable copies: numba's signature takes no read-only arrays
+                if rc == STEP_NON_FINITE:
+                    self._refuse(y_measured, reference)
+                # fresh writeable copies: numba's signature takes no read-only arrays (both checked: shape, finite)
+                y = np.array(self._measurement(y_measured), dtype=float)
                 r = np.array(self._reference(reference), dtype=float, order="C").reshape(self.P, self.ny)
-                dmc_ws_step(ws, r, np.array(self._measurement(y_measured), dtype=float))
+                dmc_ws_step(ws, r, y)
             self.k += 1
             u = self._v_u.copy()
             return float(u[0]) if self._siso else u
-        free = self._free_response(y_measured)
+        # every check before any state changes
+        y = self._measurement(y_measured)
+        w = self._reference(reference)
+        free = self._free_response(y)
         self._free = free[: self.P * self.ny]
-        self._err = self._soften(self._reference(reference), y_measured) - self._free
+        self._err = self._soften(w, y) - self._free
         du = self._K1 @ self._err
         self._apply(free, du)
         return self._out(self._u.copy(), self.nu)
 
-    def _soften(self, w: np.ndarray, y_measured) -> np.ndarray:
-        """Reference softening (see ``alpha``): ``w(k+i) - alpha**i * (w(k) - y(k))``."""
+    def _soften(self, w: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Reference softening (see ``alpha``) with the checked y(k): ``w(k+i) - alpha**i * (w(k) - y(k))``."""
         if not self._alpha_pow.size:
             return w
         ny = self.ny
         w_now = 2.0 * w[:ny] - w[ny : 2 * ny] if self.P > 1 else w[:ny]
-        e0 = w_now - np.asarray(y_measured, dtype=float).reshape(ny)
+        e0 = w_now - y
         return w - self._alpha_pow * np.tile(e0, self.P)
 
     def _apply(self, free: np.ndarray, du: np.ndarray) -> None:

@@ -43,7 +43,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from dualarm.control.dmc import as_step_model
-from dualarm.errors import ConfigError
+from dualarm.errors import ConfigError, MeasurementError
 
 __all__ = [
     "PID",
@@ -127,7 +127,10 @@ class PID:
     every piece of state; :meth:`step` takes y(k) and the reference for the
     next sample (a (P, ny) horizon is accepted, only its first row is used)
     and returns the absolute command u(k).  ``reset(); run`` twice gives
-    identical outputs.
+    identical outputs.  A NaN or inf anywhere in ``y_measured`` or
+    ``reference`` (also in a horizon row it would not use) raises
+    :class:`~dualarm.errors.MeasurementError` and leaves the integrator,
+    the derivative filter and the last command as they were.
     """
 
     def __init__(self, kp, ki, kd, period_s, n_axes: int = 1, derivative_filter_s=None,
@@ -223,8 +226,10 @@ class PID:
         else:
             raise ConfigError(f"must be a scalar, ({n},), (P,{n})" + (" or (P,)" if n == 1 else "")
                               + f", got shape {r.shape}", "reference")
-        if r.size == 0 or not np.all(np.isfinite(rv)):
-            raise ConfigError("must be finite and not empty", "reference")
+        if r.size == 0:
+            raise ConfigError("must not be empty", "reference")
+        if not np.isfinite(r).all():
+            MeasurementError.check("reference", r)
         return np.array(rv, dtype=float)
 
     def step(self, y_measured, reference):
@@ -240,8 +245,8 @@ class PID:
         y = ya.reshape(-1)
         if y.shape != (self.ny,):
             raise ConfigError(f"must have {self.ny} elements, got {y.size}", "y_measured")
-        if not np.all(np.isfinite(y)):
-            raise ConfigError("must be finite", "y_measured")
+        if not np.isfinite(y).all():
+            MeasurementError.check("y_measured", ya)
         r = self._reference(reference)
         y_prev = y if self._y_prev is None else self._y_prev
         e = r - y

@@ -54,6 +54,10 @@ soft output limits daqp's looser tolerance moves its answer by up to ~1e-3
 (see :mod:`dualarm.control._qp`).
 Earlier figures (bench/RESULTS.md, one run): ``daqp.solve`` from scratch
 470 us (p99 6.7 ms), OSQP with warm start 756 us, cvxpy + OSQP 6 ms.
+A measurement or reference that is not finite never reaches a solver: it
+raises :class:`~dualarm.errors.MeasurementError` before anything changes
+(the dual kernel checks first; the daqp path checks in Python), so the
+working set of the warm start stays as it was.
 A status other than optimal is never ignored: the controller applies a safe
 move (the unconstrained move clipped to the move and command limits), counts
 the event in :attr:`QDMC.fallbacks` and keeps the last status in
@@ -75,6 +79,7 @@ _INF = 1e30
 _SOLVERS = ("auto", "dual", "daqp")
 _kernel = _qp.qdmc_kernel
 _BAD_INPUT = _qp.BAD_INPUT
+_NON_FINITE = _qp.NON_FINITE
 _IT_SLOT = _qp._H_ITER  # where the kernel leaves its iteration count
 
 
@@ -436,6 +441,8 @@ class QDMC(DMC):
         """One sample: the constrained first move, applied; returns u(k).
 
         ``y_measured``: y(k), (ny,) (m); ``reference``: y_r(k+1..k+P), (P, ny) (m).
+        A NaN or inf in either raises :class:`~dualarm.errors.MeasurementError`
+        and changes nothing (no solve, no fallback counted).
         """
         F = self._F
         if F is None:
@@ -445,10 +452,13 @@ class QDMC(DMC):
             st = _kernel(F, I, reference, y_measured)
         except TypeError:  # not C-contiguous float64 arrays: converted below
             st = _BAD_INPUT
+        if st == _NON_FINITE:
+            self._refuse(y_measured, reference)
         if st == _BAD_INPUT:
-            # fresh writeable copies: the kernel's signature takes no read-only arrays
+            # fresh writeable copies: the kernel's signature takes no read-only arrays (both checked: shape, finite)
+            y = np.array(self._measurement(y_measured), dtype=float)
             r = np.array(self._reference(reference), dtype=float, order="C").reshape(self.P, self.ny)
-            st = _kernel(F, I, r, np.array(self._measurement(y_measured), dtype=float))
+            st = _kernel(F, I, r, y)
         self.k += 1
         self.solves += 1
         self.last_status = st
@@ -459,10 +469,12 @@ class QDMC(DMC):
         return float(u[0]) if self._siso else u
 
     def _step_daqp(self, y_measured, reference):
-        free = self._free_response(y_measured)
-        self._free = free[: self.P * self.ny]
+        # every check before any state changes
+        y = self._measurement(y_measured)
         w = self._reference(reference)
-        self._err = self._soften(w, y_measured) - self._free
+        free = self._free_response(y)
+        self._free = free[: self.P * self.ny]
+        self._err = self._soften(w, y) - self._free
         nx = self.M * self.nu
         if not self._active:
             dU = self.K @ self._err

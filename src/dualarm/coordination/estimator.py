@@ -54,6 +54,8 @@ class MasterEndEstimator:
         self._filt = None  # (acquired_k, deviation, rate, acceleration) at acquisition
         self.age_samples = 0
         self.updates = 0
+        #: measurements refused because they were not finite (NaN or inf): treated as no measurement
+        self.rejected = 0
 
     def _track(self, j: int, d_meas: np.ndarray) -> None:
         """Fading-memory polynomial tracker update with a measurement acquired at sample j."""
@@ -96,8 +98,15 @@ class MasterEndEstimator:
         ``T_w_sensor_at(j)`` gives the sensor pose in the world at sample j
         from the slave's recorded joint states; ``p_w_me_plan_at(j)`` (and
         ``R_w_me_plan_at(j)``) the master end's planned position (and
-        orientation) at sample j.
+        orientation) at sample j.  A measurement with a NaN or inf is refused
+        (counted in :attr:`rejected`) and the sample goes on as one without a
+        measurement: the estimate never turns non-finite.
         """
+        if meas is not None and not (
+            np.isfinite(meas.position_m).all() and (meas.rotation is None or np.isfinite(meas.rotation).all())
+        ):
+            self.rejected += 1
+            meas = None
         if meas is None:
             self.age_samples += 1
             if self._filt is not None:

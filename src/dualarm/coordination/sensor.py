@@ -4,6 +4,12 @@ It measures the position of the master's end relative to the sensor, in the
 sensor frame, at its own update rate, with latency, Gaussian noise, random
 dropouts and a maximum range.  Randomness comes from one seeded generator, so
 the same seed gives the same measurements.
+
+A frame that is not finite (a NaN or inf in its position or orientation) is
+never delivered: it counts as dropped (``dropped``, and ``non_finite``), so
+it never reaches the estimator or the controller.  Chosen frames can be
+corrupted on purpose with :meth:`LaserSensor.set_frame_faults` (fault
+injection; the compiled closed loop takes the same faults).
 """
 
 from __future__ import annotations
@@ -80,14 +86,46 @@ class LaserSensor:
         self.latency_samples = int(round(config.latency_s / period_s))
         self.mount = np.asarray(config.mount, dtype=float)
         self.seed = seed
+        self._faults: dict[int, np.ndarray] = {}  # sample -> position offset (m), see set_frame_faults
         self.reset()
 
     def reset(self) -> None:
+        """Back to the first acquisition: the generator re-seeded, queue and counts cleared (the frame faults stay)."""
         self._rng = np.random.default_rng(self.seed)
         self._queue: deque[tuple[int, Measurement]] = deque()
         self.acquired = 0
+        #: acquisitions that delivered nothing: random dropouts and non-finite frames
         self.dropped = 0
         self.out_of_range = 0
+        #: of ``dropped``: frames with a NaN or inf
+        self.non_finite = 0
+
+    def set_frame_faults(self, faults) -> None:
+        """Corrupt chosen frames, for fault injection: ``{k: (dx, dy, dz)}`` in m.
+
+        The offset is added to the position acquired at sample ``k`` (after
+        the noise); a NaN or inf in it makes a non-finite frame, which the
+        sensor drops.  ``None`` or ``{}`` removes all faults.  Frames that
+        are not acquired (off the sensor's rate, out of range, randomly
+        dropped) are not affected.  Kept across :meth:`reset`.
+        """
+        out = {}
+        for k, v in dict(faults or {}).items():
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+                raise ConfigError(f"sample must be an integer >= 0, got {k!r}", "frame_faults")
+            off = np.asarray(v, dtype=float)
+            if off.shape != (3,):
+                raise ConfigError(f"sample {k}: offset must have 3 values (m), got shape {off.shape}", "frame_faults")
+            out[int(k)] = off.copy()
+        self._faults = out
+
+    def frame_fault_offsets(self, n: int) -> np.ndarray:
+        """The frame faults as an (n, 3) array of offsets (m) by sample, zeros where none (for the compiled loop)."""
+        off = np.zeros((n, 3))
+        for k, v in self._faults.items():
+            if k < n:
+                off[k] = v
+        return off
 
     def _draw(self) -> tuple[np.ndarray, np.ndarray, bool]:
         """The random numbers of one acquisition: position noise (m), orientation noise (rad), dropout.
@@ -141,7 +179,15 @@ class LaserSensor:
             R_rel = T[:3, :3].T @ np.asarray(R_w_target)
             if cfg.orientation_noise_std_rad > 0:
                 R_rel = exp_so3(rot_noise) @ R_rel
-        self._queue.append((k + self.latency_samples, Measurement(k, rel + noise, R_rel)))
+        pos = rel + noise
+        fault = self._faults.get(k)
+        if fault is not None:
+            pos = pos + fault
+        if not (np.isfinite(pos).all() and (R_rel is None or np.isfinite(R_rel).all())):
+            self.non_finite += 1
+            self.dropped += 1
+            return
+        self._queue.append((k + self.latency_samples, Measurement(k, pos, R_rel)))
 
     def poll(self, k: int) -> Measurement | None:
         """The newest measurement delivered by sample ``k`` (older ones are discarded), or None."""

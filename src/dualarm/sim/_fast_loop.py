@@ -8,10 +8,11 @@ metrics, to 1e-9).  What it compiles, per sample:
 * forward kinematics of both arms, the slave's Levenberg-Marquardt IK
   (:mod:`dualarm.robot._kin_kernels`, replicas of the Robotics Toolbox's
   C++ routines), and both arms' joint servos with their limits;
-* the laser (acquisition, range, dropouts, latency) and the master-end
-  estimator (latency compensation, the fading-memory tracker); the sensor's
-  random numbers are drawn beforehand from the same seeded generator, in the
-  same order as :class:`~dualarm.coordination.sensor.LaserSensor` draws them;
+* the laser (acquisition, range, dropouts, latency, injected frame faults;
+  a non-finite frame is dropped) and the master-end estimator (latency
+  compensation, the fading-memory tracker); the sensor's random numbers are
+  drawn beforehand from the same seeded generator, in the same order as
+  :class:`~dualarm.coordination.sensor.LaserSensor` draws them;
 * the reference over the horizon and the controller: DMC through the same
   kernel as ``DMC.step`` (:func:`dualarm.control._kernels.dmc_ws_step`), or
   the PID baseline.
@@ -37,7 +38,7 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from dualarm.control._kernels import HEADER, dmc_ws_step, time_major, workspace_layout
+from dualarm.control._kernels import HEADER, STEP_NON_FINITE, dmc_ws_step, time_major, workspace_layout
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into, jacob0_into
 
 def _drop_stale_cache(cache_dir: str | None) -> None:
@@ -91,7 +92,7 @@ def _clock_ns(typingctx):  # pragma: no cover - compiled
 
 #: controller kinds of the kernel
 DMC_KIND, PID_KIND = 0, 1
-#: kernel status: ok, IK failed (sample in info), PID measurement not finite
+#: kernel status: ok, IK failed (sample in info), controller input not finite (sample and element in info), bad shape
 OK, IK_FAILED, BAD_MEASUREMENT, BAD_SHAPE = 0, 1, 2, 3
 
 
@@ -211,6 +212,24 @@ def servo_step(q, qd, u, phi, gam, vmax, amax, T):  # pragma: no cover - compile
 
 
 @njit(cache=True, nogil=True)
+def _first_non_finite(y, ref, fail):  # pragma: no cover - compiled
+    """The first NaN or inf of y (ny,), then of ref (P, ny), as the controllers' checks name it.
+
+    Returns True and sets fail[1:5] = [0 (y) or 1 (reference), row, column, value] if there is one.
+    """
+    for c in range(y.shape[0]):
+        if not math.isfinite(y[c]):
+            fail[1], fail[2], fail[3], fail[4] = 0.0, c, 0.0, y[c]
+            return True
+    for i in range(ref.shape[0]):
+        for c in range(ref.shape[1]):
+            if not math.isfinite(ref[i, c]):
+                fail[1], fail[2], fail[3], fail[4] = 1.0, i, c, ref[i, c]
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
 def _to_task(p, T_w_task, out, o):  # pragma: no cover - compiled
     """out[o:o+3] = (p - t) @ R, Cell.world_to_task for one point."""
     d0 = p[0] - T_w_task[0, 3]
@@ -227,7 +246,7 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
     q_s0, q_m0, q_ff,
     dist, T_me_st_path, p_me_plan, R_me_plan, R_st_plan, off_plan,
     T_w_task, R0, mount,
-    sens_i, sens_f, noise, rot_noise, drop,
+    sens_i, sens_f, noise, rot_noise, drop, fault,
     est_i, est_f,
     kind, ws, ws_off, pid_f, pid_state, P, pose,
     reference, actual, predicted, command, master_actual, deviation,
@@ -238,8 +257,10 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
 
     sens_i = [every, latency_samples], sens_f = [max_range_m, orientation_noise_std_rad];
     est_i = [compensate_latency, use_filter, order], est_f = [filter_hz];
-    stats receives [acquired, dropped, out_of_range, estimator_updates, controller steps];
-    fail receives [sample, residual, x, y, z] when IK fails.  Returns a status.
+    fault (n, 3): offsets (m) added to the frame acquired at each sample (LaserSensor.set_frame_faults);
+    stats receives [acquired, dropped, out_of_range, estimator_updates, controller steps, non_finite];
+    fail receives [sample, residual, x, y, z] when IK fails, [sample, 0 (y) or 1 (reference),
+    row, column, value] when the controller's input is not finite.  Returns a status.
     """
     n = reference.shape[0]
     K = n - 1
@@ -273,6 +294,7 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
     acquired = 0
     dropped = 0
     out_of_range = 0
+    non_finite = 0
     # estimator
     dev = np.zeros(3)
     rate = np.zeros(3)
@@ -333,10 +355,9 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
             elif drop[ai]:
                 dropped += 1
             else:
-                m_valid[k] = True
-                m_pos[k, 0] = r0 + noise[ai, 0]
-                m_pos[k, 1] = r1 + noise[ai, 1]
-                m_pos[k, 2] = r2 + noise[ai, 2]
+                m_pos[k, 0] = r0 + noise[ai, 0] + fault[k, 0]
+                m_pos[k, 1] = r1 + noise[ai, 1] + fault[k, 1]
+                m_pos[k, 2] = r2 + noise[ai, 2] + fault[k, 2]
                 # R_rel = R_s^T R_me
                 for i in range(3):
                     for j in range(3):
@@ -345,6 +366,17 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
                     exp_so3_into(rot_noise[ai, 0], rot_noise[ai, 1], rot_noise[ai, 2], R_tmp)
                     _mul3(R_tmp, m_rot[k], R_tmp2)
                     m_rot[k] = R_tmp2
+                # a frame with a NaN or inf is dropped, never delivered (x * 0 is 0 only for a finite x)
+                chk = 0.0
+                for c in range(3):
+                    chk += m_pos[k, c] * 0.0
+                    for j in range(3):
+                        chk += m_rot[k, c, j] * 0.0
+                if chk == 0.0:
+                    m_valid[k] = True
+                else:
+                    non_finite += 1
+                    dropped += 1
         # delivered measurement (acquired lat samples ago), estimator update
         ja = k - lat
         if ja >= 0 and m_valid[ja]:
@@ -422,19 +454,24 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
                     ref[i, 3 + c] = v3[0] * R_task[0, c] + v3[1] * R_task[1, c] + v3[2] * R_task[2, c]
         t0 = now_ns()
         if kind == DMC_KIND:
-            if dmc_ws_step(ws, ref, y) != 0:
-                stats[0], stats[1], stats[2], stats[3], stats[4] = acquired, dropped, out_of_range, updates, nsteps
+            rc = dmc_ws_step(ws, ref, y)  # refuses a NaN or inf before it changes anything
+            if rc != 0:
+                stats[0], stats[1], stats[2], stats[3], stats[4], stats[5] = acquired, dropped, out_of_range, updates, nsteps, non_finite
+                if rc == STEP_NON_FINITE:
+                    fail[0] = k
+                    _first_non_finite(y, ref, fail)
+                    return BAD_MEASUREMENT
                 return BAD_SHAPE
             for c in range(ny):
                 u[c] = ws[o_u + c]
         else:
             # PID: pid_f = [kp | kiT | alpha | beta | du_max | u_min | u_max | aw] (ny each), anti-windup flag last
             # pid_state = [integral | d | y_prev | u | e | du] (ny each), y_prev valid flag last
-            for c in range(ny):
-                if not math.isfinite(y[c]):
-                    fail[0] = k
-                    stats[0], stats[1], stats[2], stats[3], stats[4] = acquired, dropped, out_of_range, updates, nsteps
-                    return BAD_MEASUREMENT
+            # PID.step's check: all of y and of the reference horizon
+            if _first_non_finite(y, ref, fail):
+                fail[0] = k
+                stats[0], stats[1], stats[2], stats[3], stats[4], stats[5] = acquired, dropped, out_of_range, updates, nsteps, non_finite
+                return BAD_MEASUREMENT
             has_prev = pid_state[6 * ny] != 0.0
             for c in range(ny):
                 e = ref[0, c] - y[c]
@@ -489,12 +526,12 @@ def run_kernel(  # noqa: PLR0913, PLR0915 - one compiled loop takes everything b
             fail[2] = T_cmd[0, 3]
             fail[3] = T_cmd[1, 3]
             fail[4] = T_cmd[2, 3]
-            stats[0], stats[1], stats[2], stats[3], stats[4] = acquired, dropped, out_of_range, updates, nsteps
+            stats[0], stats[1], stats[2], stats[3], stats[4], stats[5] = acquired, dropped, out_of_range, updates, nsteps, non_finite
             return IK_FAILED
         q_s_cmd[k] = q_new
         servo_step(q_s, qd_s, q_new, phi, gam, vmax, amax, T)
         servo_step(q_m, qd_m, q_ff[k], phi, gam, vmax, amax, T)
-    stats[0], stats[1], stats[2], stats[3], stats[4] = acquired, dropped, out_of_range, updates, nsteps
+    stats[0], stats[1], stats[2], stats[3], stats[4], stats[5] = acquired, dropped, out_of_range, updates, nsteps, non_finite
     return OK
 
 
@@ -534,10 +571,11 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
     Raises :class:`~dualarm.errors.UnreachableTarget` (the Python loop's
     message: the same sample and target; the residual of a failed search may
     differ in its digits, it is chaotic in the last bits) when the slave's IK fails, :class:`~dualarm.errors.ConfigError`
-    for a non-finite PID measurement.
+    for a controller that does not fit the scenario, :class:`~dualarm.errors.MeasurementError` (the
+    controller's message) for a NaN or inf in its measurement or reference.
     """
     from dualarm.control import DMC
-    from dualarm.errors import ConfigError, UnreachableTarget
+    from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
     from dualarm.robot._kin_kernels import kin_table
 
     K, T = cell.samples, cell.period_s
@@ -550,6 +588,7 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
     servo = cell.servo()
     n_acq = K // sensor.every + 1
     noise, rot_noise, drop = sensor.draws(n_acq)
+    fault = sensor.frame_fault_offsets(n)
     cfg = sensor.config
     compensate, filter_hz, order = estimator_cfg
     ws_off = np.zeros(7, dtype=np.int64)
@@ -570,7 +609,7 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
     n_snap = (K - 1) // snap_every + 1
     snap_free = np.zeros((n_snap, P * ny))
     snap_err = np.zeros((n_snap, P * ny))
-    stats = np.zeros(5, dtype=np.int64)
+    stats = np.zeros(6, dtype=np.int64)
     fail = np.zeros(5)
     c = np.ascontiguousarray
     status = run_kernel(
@@ -582,7 +621,7 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
         c(cell.T_w_task), c(cell.R_home), c(sensor.mount),
         np.array([sensor.every, sensor.latency_samples], dtype=np.int64),
         np.array([cfg.max_range_m, cfg.orientation_noise_std_rad]),
-        noise, rot_noise, drop,
+        noise, rot_noise, drop, fault,
         np.array([1 if compensate else 0, 0 if filter_hz is None else 1, order], dtype=np.int64),
         np.array([0.0 if filter_hz is None else float(filter_hz)]),
         kind, ws, ws_off, pid_f, pid_state, P, pose,
@@ -603,8 +642,10 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
         controller._e = pid_state[4 * ny : 5 * ny].copy()
         controller._du = pid_state[5 * ny : 6 * ny].copy()
         controller.k += steps
-    if status == BAD_MEASUREMENT:
-        raise ConfigError("must be finite", "y_measured")
+    if status == BAD_MEASUREMENT:  # the controller's own refusal (DMC.step, PID.step), in the same words
+        arg = "y_measured" if fail[1] == 0.0 else "reference"
+        where = f"[{int(fail[2])}]" if fail[1] == 0.0 else f"[{int(fail[2])}, {int(fail[3])}]"
+        raise MeasurementError(f"{arg}{where} is {float(fail[4])!r}", arg)
     if status == BAD_SHAPE:  # pragma: no cover - the shapes are checked before the run
         raise ConfigError(f"must have shape ({controller.P}, {controller.ny}), got ({P}, {ny})", "reference")
     snaps = {}
@@ -613,7 +654,8 @@ def run_compiled(cell, controller, outputs: str, sensor, estimator_cfg, arrays: 
             err, free = time_major(snap_err[i], P, ny), time_major(snap_free[i], P, ny)
             snaps[i * snap_every] = (free + controller.A @ (controller.K @ err)).reshape(P, ny)[:, :3].copy()
     arrays["snapshots"] = snaps
-    sensor_stats = {"acquired": int(stats[0]), "dropped": int(stats[1]), "out_of_range": int(stats[2]), "estimator_updates": int(stats[3])}
+    sensor_stats = {"acquired": int(stats[0]), "dropped": int(stats[1]), "non_finite": int(stats[5]), "out_of_range": int(stats[2]),
+                    "estimator_updates": int(stats[3])}
     arrays["sensor_stats"] = sensor_stats  # also when the run stops early (below)
     if status == IK_FAILED:
         k = int(fail[0])

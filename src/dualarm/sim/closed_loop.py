@@ -288,6 +288,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         sensor_stats = {
             "acquired": sensor.acquired,
             "dropped": sensor.dropped,
+            "non_finite": sensor.non_finite,  # of dropped: frames with a NaN or inf, never delivered
             "out_of_range": sensor.out_of_range,
             "estimator_updates": estimator.updates,
         }

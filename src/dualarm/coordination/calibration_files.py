@@ -3,7 +3,8 @@
 Point file format (CSV, UTF-8, optional BOM): a header row that contains the
 six columns ``x_mb,y_mb,z_mb,x_sb,y_sb,z_sb`` (metres) in any order, then one
 touched point per row.  Other columns are refused, naming the column and the
-file (one behaviour for every CSV file, :mod:`dualarm.csvtable`); blank lines
+file, except the annotation columns ``label`` and ``note`` (one behaviour for
+every CSV file, :mod:`dualarm.csvtable`); blank lines
 and lines whose first cell starts with ``#`` are skipped.
 Rows are numbered from 1 for the first data row ("row 4" is the fourth point),
 which is row index 3 in the arrays and in ``CalibrationResult.outliers``.

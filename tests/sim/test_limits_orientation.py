@@ -85,3 +85,12 @@ def _bad(tmp_path, capsys, body, field):
 )
 def test_bad_limits(tmp_path, capsys, body, field):
     _bad(tmp_path, capsys, body, field)
+
+
+def test_paper_limited_matches_its_golden_file(limited, check_golden):
+    """tests/data/golden/paper-limited.json (see tests/sim/test_golden_presets.py for the bands)."""
+    check_golden("paper-limited", limited)
+
+
+def test_paper_orientation_matches_its_golden_file(orientation, check_golden):
+    check_golden("paper-orientation", orientation)

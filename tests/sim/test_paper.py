@@ -154,3 +154,12 @@ def test_results_match_the_golden_metrics(paper):
 
     golden = json.loads((Path(__file__).resolve().parents[1] / "data" / "golden_paper_metrics.json").read_text())
     _close(without_timing(paper.metrics), golden)
+
+
+def test_paper_matches_its_golden_file(paper, check_golden):
+    """tests/data/golden/paper.json (see tests/sim/test_golden_presets.py for the bands)."""
+    check_golden("paper", paper)
+
+
+def test_paper_sensor_matches_its_golden_file(paper_sensor, check_golden):
+    check_golden("paper-sensor", paper_sensor)

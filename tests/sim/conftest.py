@@ -1,0 +1,53 @@
+"""Shared by the simulation tests: the check of a run against its preset's golden file (tests/data/golden/)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+GOLDEN_DIR = Path(__file__).resolve().parents[1] / "data" / "golden"
+
+
+def load_golden(preset: str) -> dict:
+    path = GOLDEN_DIR / f"{preset}.json"
+    if not path.is_file():
+        pytest.fail(f"no golden file {path}: run python tests/data/regenerate_golden.py {preset}")
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def _walk(actual, golden, band: dict, path: str, out: list) -> None:
+    if isinstance(golden, dict):
+        if not isinstance(actual, dict) or set(actual) != set(golden):
+            extra = set(actual) ^ set(golden) if isinstance(actual, dict) else "not a table"
+            out.append(f"{path}: keys differ: {extra}")
+            return
+        for k in golden:
+            _walk(actual[k], golden[k], band, f"{path}.{k}", out)
+    elif isinstance(golden, float) and isinstance(actual, float):
+        tol = max(band["rel"] * abs(golden), band["abs"])
+        if not abs(actual - golden) <= tol:
+            out.append(f"{path}: {actual!r} != golden {golden!r} (|diff| {abs(actual - golden):.3g} > {tol:.3g})")
+    elif actual != golden:
+        out.append(f"{path}: {actual!r} != golden {golden!r}")
+
+
+@pytest.fixture(scope="session")
+def check_golden():
+    """``check_golden(preset, result)``: the run's metrics (without timings) against tests/data/golden/<preset>.json.
+
+    The band is the file's own (``band``: floats within max(rel * |golden|,
+    abs), all else equal), written by tests/data/regenerate_golden.py from
+    the measured run-to-run and engine variation; every difference is listed.
+    """
+    from dualarm.report.metrics import without_timing
+
+    def check(preset: str, result) -> None:
+        g = load_golden(preset)
+        assert g["preset"] == preset == result.scenario.name
+        diffs: list[str] = []
+        _walk(without_timing(result.metrics), g["metrics"], g["band"], "metrics", diffs)
+        assert not diffs, f"{preset}: {len(diffs)} metrics off the golden file:\n" + "\n".join(diffs[:20])
+
+    return check

@@ -6,7 +6,6 @@ Everything is written under ``tmp_path``; nothing depends on the current directo
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
 import subprocess
@@ -246,27 +245,22 @@ def _check_outputs(out: Path, figures: bool) -> None:
 
 
 def test_run_end_to_end_and_replace(tmp_path, capsys):
-    pytest.importorskip("dualarm.report.timeseries", reason="dualarm.report.timeseries (imported by cli) not written yet")
-    have_figures = importlib.util.find_spec("dualarm.report.figures") is not None
     p = _write_scenario(tmp_path, "short", "[timing]\nsamples = 300\n[run]\ntransient_s = 0.1")
     out = tmp_path / "out"
-    argv = ["run", str(p), "--out", str(out), "--controller", "dmc"] + ([] if have_figures else ["--no-figures"])
+    argv = ["run", str(p), "--out", str(out), "--controller", "dmc"]
 
     assert main(argv) == 0
     cap = capsys.readouterr()
     assert "Traceback" not in cap.err
-    _check_outputs(out, have_figures)
+    _check_outputs(out, True)
 
     # run again into the same directory: replaced, no leftovers, still valid
     (out / "leftover.txt").write_text("stale", encoding="utf-8")
     assert main(argv) == 0
     capsys.readouterr()
     assert not (out / "leftover.txt").exists()
-    _check_outputs(out, have_figures)
+    _check_outputs(out, True)
     assert _listing(tmp_path) == ["out", "short.toml"], "temporary directories left next to --out"
-
-    if not have_figures:
-        pytest.skip("dualarm.report.figures not present yet: the four figure PNGs were not checked")
 
 
 def test_run_engines_agree_and_a_bad_pair_is_one_line(tmp_path, capsys):

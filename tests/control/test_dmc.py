@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import shutil
+import sysconfig
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -22,6 +26,28 @@ def random_mimo(rng, N=40, ny=2, nu=2) -> np.ndarray:
             g = rng.uniform(0.2, 1.5) if o == j else rng.uniform(-0.3, 0.3)
             a[:, o, j] = first_order(N, rng.uniform(2, 8), g)
     return a
+
+
+def c_extension():
+    """The optional C kernel (dualarm.control._cdmc).
+
+    Where ``make`` should have built it (a C compiler and Python's headers
+    are here) its absence is a failure, not a skip: a silently missing build
+    would leave the C path untested.  Elsewhere the test is skipped.
+    """
+    try:
+        from dualarm.control import _cdmc
+    except ImportError as exc:
+        cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+        if shutil.which(cc) and Path(sysconfig.get_paths()["include"], "Python.h").is_file():
+            pytest.fail(f"dualarm.control._cdmc is missing although {cc} and Python.h are here: `make install` should have built it ({exc})")
+        pytest.skip("no C compiler or no Python headers here: the optional C extension cannot be built")
+    return _cdmc
+
+
+def test_c_extension_is_built_and_used_where_it_can_be():
+    c_extension()
+    assert DMC(first_order(30, 3.0), 10, 3).kernel == "c"
 
 
 def test_dynamic_matrix_siso_entries():
@@ -263,7 +289,7 @@ def test_next_prediction_is_the_first_row_of_prediction():
 )
 def test_c_kernel_leaves_the_numba_kernels_workspace_bit_for_bit(case):
     """The C sample (dualarm.control._cdmc) and the numba kernel: identical workspaces and commands, every sample."""
-    c_ext = pytest.importorskip("dualarm.control._cdmc", reason="the optional C extension is not built")
+    c_ext = c_extension()
     from dualarm.control._kernels import dmc_ws_step, workspace_layout
 
     rng = np.random.default_rng(31)
@@ -307,7 +333,7 @@ def test_backends_agree_through_the_public_step():
 
 
 def test_c_kernel_refuses_a_workspace_that_is_not_a_dmc_layout():
-    c_ext = pytest.importorskip("dualarm.control._cdmc", reason="the optional C extension is not built")
+    c_ext = c_extension()
     ctrl = DMC(first_order(30, 3.0), 10, 3)
     w, y = np.zeros((10, 1)), np.zeros(1)
     for slot, bad in ((0, np.nan), (0, 0.0), (1, -3.0), (3, 31.0), (5, 30.0), (5, -1.0)):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from scipy import signal
@@ -256,11 +254,8 @@ def test_derivative_acts_on_measurement_not_on_reference():
 # ------------------------------------------------------------------ tuning
 def test_tune_pid_second_order_improves_on_start_and_is_stable():
     a = second_order_step(8.0, 0.7, T, 150)
-    t0 = time.perf_counter()
-    g = tune_pid(a, T)
-    elapsed = time.perf_counter() - t0
+    g = tune_pid(a, T)  # its wall time is measured by `make bench` (paper_scenario: tune_s), not asserted here
     assert isinstance(g, PIDGains)
-    assert elapsed < 5.0  # budget ~2 s; loose bound against a loaded machine
     r = tuning_trajectory(1500, T)
     assert r[0] == 1.0 and r[599] == 1.0 and r[-1] == pytest.approx(1.0 + 0.5 * 0.899)
     # reported IAE is the IAE of the PID class on the tuning trajectory

@@ -191,7 +191,7 @@ def test_compiled_loop_reports_controller_step_times():
     sc = _short("paper", 400)
     r = simulate(sc, ["dmc"], engine="compiled").runs["dmc"]
     assert r.step_time_s.shape == (400,)
-    assert np.all(r.step_time_s > 0) and np.median(r.step_time_s) < 1e-3
+    assert np.all(np.isfinite(r.step_time_s)) and np.all(r.step_time_s > 0)  # how fast: `make bench` (compiled loop, DMC step inside)
 
 
 @pytest.mark.parametrize("preset", ["paper", "seam-circle"])

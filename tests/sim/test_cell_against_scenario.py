@@ -231,6 +231,21 @@ def test_custom_dh_arm_is_the_toolbox_model_it_copies(offsets_deg):
         np.testing.assert_allclose(arm.fk(q), expected, atol=1e-12)
 
 
+def test_custom_dh_rows_become_the_toolbox_model_without_a_reach_check():
+    """The scenario's rows (deg) to an arm, before any reach check: a wrong table fails here by its FK, not by a far-off reach error.
+
+    (``build_cell`` turns ``[slave]`` into its arm with ``dualarm.sim.cell._arm``; called directly here.)
+    """
+    from dualarm.sim.cell import _arm
+
+    spec = scenario_from_dict({"slave": {"model": "custom", "dh": _custom_dh_rows()}}).slave
+    arm = _arm(spec, np.eye(4), "slave")
+    puma = rtb.models.DH.Puma560()
+    np.testing.assert_allclose(arm.qlim, puma.qlim, atol=1e-12)
+    for q in np.random.default_rng(8).uniform(puma.qlim[0], puma.qlim[1], (20, 6)):
+        np.testing.assert_allclose(arm.fk(q), _puma_fk(q), atol=1e-12)
+
+
 # ------------------------------------------------------------------ frames
 #: a base-to-base transform that is not its own inverse (its inverse puts the slave base 0.1 m lower and turned -175 deg)
 T_MB_SB = {"xyz_m": [1.2425, -0.3001, 0.05], "rpy_deg": [2.0, -3.0, 175.0]}

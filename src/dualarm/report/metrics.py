@@ -174,6 +174,9 @@ def compute_metrics(result) -> dict:
     if failures:
         out["error"] = failures[0]["error"]
     out["warnings"] = run_warnings(result, controllers, tr)
+    placement = getattr(getattr(result, "cell", None), "placement", None)
+    if isinstance(placement, dict) and placement.get("mode") == "auto":  # where the slave's base was put (frames.placement)
+        out["placement"] = placement
     if sc.path.kind != "paper":
         out["seam"] = {"kind": sc.path.kind, "start_ramp_s": tr}
         return out

@@ -23,8 +23,7 @@ except ImportError:  # pragma: no cover - a toolbox without the compiled extensi
     _c_ETS_fkine = _c_ETS_jacob0 = _c_IK_LM_c = None
 
 from dualarm.errors import ConfigError, UnreachableTarget
-from dualarm.robot.models import MODEL_NAMES
-
+from dualarm.robot.models import HOME_POSTURES_DEG, MODEL_NAMES
 
 
 @dataclass(frozen=True)
@@ -79,12 +78,44 @@ class Arm:
         self.n = 6
         self.qlim = np.array(robot.qlim, dtype=float)  # (2, n) rad
         self.q_nominal = np.asarray(getattr(robot, "qn", np.zeros(6)), dtype=float)
+        #: which joints are prismatic (their values are in m, not rad)
+        self.prismatic = np.array([bool(L.isprismatic) for L in robot.links])
+        self._q_home: np.ndarray | None = None
+        self._reach_m: float | None = None
         # link geometry for drawing: frame origins of every joint (see link_points)
         self._robot = robot
         # fast path: the same C++ routines as ets.eval / jacob0 / ik_LM, minus
         # the argument handling of the Python wrappers (checked equal in the tests)
         self._fknm = getattr(self._ets, "_fknm", None)
         self.fast = self._fknm is not None and _c_ETS_fkine is not None
+
+    # ------------------------------------------------------------- postures
+    @property
+    def q_home(self) -> np.ndarray:
+        """Default home posture (rad; m for prismatic joints).
+
+        A named model's documented posture (:data:`~dualarm.robot.models.HOME_POSTURES_DEG`);
+        for a custom DH table the best-conditioned posture found by
+        :func:`~dualarm.robot.postures.well_conditioned_posture`.
+        """
+        if self._q_home is None:
+            if self.model in HOME_POSTURES_DEG:
+                self._q_home = self.posture_from_edge(HOME_POSTURES_DEG[self.model])
+            else:
+                from dualarm.robot.postures import well_conditioned_posture
+
+                self._q_home = well_conditioned_posture(self)
+        return self._q_home.copy()
+
+    def posture_from_edge(self, values) -> np.ndarray:
+        """Joint values from deg (revolute) and mm (prismatic) to SI (rad, m)."""
+        v = np.asarray(values, dtype=float)
+        return np.where(self.prismatic, v * 1e-3, np.radians(v))
+
+    def posture_to_edge(self, q) -> np.ndarray:
+        """Joint values from SI (rad, m) to deg (revolute) and mm (prismatic)."""
+        q = np.asarray(q, dtype=float)
+        return np.where(self.prismatic, q * 1e3, np.degrees(q))
 
     # ------------------------------------------------------------ kinematics
     def fk(self, q) -> np.ndarray:
@@ -118,14 +149,43 @@ class Arm:
         q = np.asarray(q, dtype=float)
         return bool(np.all(q >= self.qlim[0] + margin_rad) and np.all(q <= self.qlim[1] - margin_rad))
 
-    def ik(self, T_world, q0, tol_m: float = 1e-9, max_iterations: int = 60) -> np.ndarray:
+    def limit_margin(self, q) -> np.ndarray:
+        """Distance of each joint to its nearer limit (rad; m for prismatic joints), negative outside."""
+        q = np.asarray(q, dtype=float)
+        return np.minimum(q - self.qlim[0], self.qlim[1] - q)
+
+    @property
+    def reach_m(self) -> float:
+        """Largest distance (m) from the shoulder (the first joint's frame) to the tool, within the limits."""
+        if self._reach_m is None:
+            from dualarm.robot.postures import reach
+
+            self._reach_m = reach(self)
+        return self._reach_m
+
+    def shoulder(self, q) -> np.ndarray:
+        """World position (m) of the shoulder: the origin of the first joint's frame."""
+        T = self.base @ np.asarray(self._robot.links[0].A(float(np.asarray(q, dtype=float)[0])))
+        return T[:3, 3]
+
+    def why_unreachable(self, T_world, q0) -> str:
+        """How far (mm) the closest pose found from ``q0`` is from ``T_world``, and what stopped it.
+
+        See :func:`dualarm.robot.postures.reach_diagnosis`.
+        """
+        from dualarm.robot.postures import reach_diagnosis
+
+        return reach_diagnosis(self, T_world, q0)
+
+    def ik(self, T_world, q0, tol_m: float = 1e-9, max_iterations: int = 60, explain: bool = False) -> np.ndarray:
         """Joint angles (rad) that put the tool at ``T_world``, seeded from ``q0``.
 
         Uses the toolbox's C++ Levenberg-Marquardt solver from the seed only
         (no random restarts, so the solution stays on the seed's branch) with
         joint limits respected.  Raises :class:`UnreachableTarget` if no
         solution within ``tol_m`` (position, and the same number in rad for
-        orientation) is found.
+        orientation) is found; with ``explain`` its message says how far off
+        the target is and why (:meth:`why_unreachable`, a few ms).
         """
         T = np.ascontiguousarray(T_world, dtype=float)
         q0 = np.ascontiguousarray(q0, dtype=float)
@@ -138,9 +198,10 @@ class Arm:
             # one more attempt with a larger budget and a slightly perturbed seed
             q, ok, res = self._ik_lm(T, q0 + 1e-3, 4 * max_iterations, tol_E)
         if not ok:
+            why = f": {self.why_unreachable(T, q0)}" if explain else ""
             raise UnreachableTarget(
                 f"{self.name}: no IK solution within joint limits for target position "
-                f"{np.round(T[:3, 3], 4).tolist()} m (residual {res:.2e})"
+                f"{np.round(T[:3, 3], 4).tolist()} m (residual {res:.2e}){why}"
             )
         return q
 

@@ -14,12 +14,10 @@ from dualarm.coordination.frames import FrameChain, inv, transform
 from dualarm.coordination.sensor import SensorConfig
 from dualarm.errors import ConfigError, UnreachableTarget
 from dualarm.robot import Arm, DHJoint, JointServo
+from dualarm.robot.postures import MIN_MANIPULABILITY  # below it a configuration counts as near-singular
 from dualarm.sim.plant import ArmPlant
 from dualarm.task.paths import paper_reference
 from dualarm.task.scenario import ArmSpec, Scenario
-
-#: below this Yoshikawa manipulability a configuration counts as near-singular
-MIN_MANIPULABILITY = 1e-3
 
 
 def _arm(spec: ArmSpec, base, name: str) -> Arm:
@@ -60,6 +58,9 @@ class Cell:
     transient_s: float            # metrics "after the transient" start here (s)
     disturbance_w: np.ndarray     # (samples + 1, 3) unplanned master-end displacement (world, m)
     seam_s_m: np.ndarray | None = None  # (samples + 1,) arc length along the seam at each sample (m); None on the paper path
+    #: where the slave's base is: {"mode": "manual"}, or the auto placement's record
+    #: ({"mode": "auto", "master_base_to_slave_base": {"xyz_m", "rpy_deg"}, ...}, see Placement.as_dict)
+    placement: dict | None = None
 
     def servo(self) -> JointServo:
         s = self.scenario.servo
@@ -101,10 +102,11 @@ class Cell:
         return out
 
 
-def _unreachable(who: str, k: int, period_s: float, T) -> ConfigError:
+def _unreachable(who: str, k: int, period_s: float, T, arm: Arm | None = None, q0=None, hint: str = "") -> ConfigError:
+    why = f": {arm.why_unreachable(T, q0)}" if arm is not None else ""
     return ConfigError(
         f"{who} cannot reach sample {k} (t={k * period_s:.3f} s) at {np.round(np.asarray(T)[:3, 3], 4).tolist()} m "
-        "within its joint limits",
+        f"within its joint limits{why}{hint}",
         "path",
     )
 
@@ -117,7 +119,7 @@ def _singular(who: str, k: int, period_s: float, w: float) -> ConfigError:
     )
 
 
-def _ik_path(arm: Arm, poses: np.ndarray, q0, period_s: float, who: str, check_upto: int, compiled: bool = True) -> np.ndarray:
+def _ik_path(arm: Arm, poses: np.ndarray, q0, period_s: float, who: str, check_upto: int, compiled: bool = True, hint: str = "") -> np.ndarray:
     """IK along a pose path from seed q0 (the reach check): raises a ConfigError naming the first bad sample.
 
     ``compiled`` runs the whole path in one numba function
@@ -136,7 +138,7 @@ def _ik_path(arm: Arm, poses: np.ndarray, q0, period_s: float, who: str, check_u
         out = np.empty((len(poses_c), arm.n))
         status, k, w = ik_path_kernel(consts, jtype, qlim, poses_c, np.asarray(q0, dtype=float).copy(), check_upto, MIN_MANIPULABILITY, out)
         if status == 1:
-            raise _unreachable(who, k, period_s, poses_c[k])
+            raise _unreachable(who, k, period_s, poses_c[k], arm, out[k - 1] if k > 0 else q0, hint)
         if status == 2:
             raise _singular(who, k, period_s, w)
         return out
@@ -144,9 +146,10 @@ def _ik_path(arm: Arm, poses: np.ndarray, q0, period_s: float, who: str, check_u
     out = np.empty((len(poses), arm.n))
     for k, T in enumerate(poses):
         try:
-            q = arm.ik(T, q)
+            q_next = arm.ik(T, q, explain=False)
         except UnreachableTarget:
-            raise _unreachable(who, k, period_s, T) from None
+            raise _unreachable(who, k, period_s, T, arm, q, hint) from None
+        q = q_next
         if k <= check_upto:
             w = arm.manipulability(q)
             if w < MIN_MANIPULABILITY:
@@ -242,33 +245,73 @@ def _disturbance(sc: Scenario, n: int, T: float, R_w_wp: np.ndarray) -> np.ndarr
     return out @ R_w_wp.T
 
 
+def _home(spec: ArmSpec, arm: Arm, who: str) -> np.ndarray:
+    """The home posture (rad; m for prismatic joints): the scenario's, or the model's documented default."""
+    q = arm.posture_from_edge(spec.home_q_deg) if spec.home_q_deg is not None else arm.q_home
+    if not arm.within_limits(q):
+        bad = [j + 1 for j in range(arm.n) if not (arm.qlim[0, j] <= q[j] <= arm.qlim[1, j])]
+        raise ConfigError(f"home posture is outside the joint limits (joint {', '.join(map(str, bad))})", f"{who}.home_q_deg")
+    return q
+
+
+def _place(sc: Scenario, master: Arm, q_master, start_w, path_w, T_w_mb, spin_free: bool = False):
+    """Auto placement: master base <- slave base, the slave's start posture, the record, the torch spin (rad)."""
+    from dualarm.sim.placement import place_slave, segment_points
+
+    slave_local = _arm(sc.slave, np.eye(4), "slave")
+    q_s_home = _home(sc.slave, slave_local, "slave")
+    T_mb_w = inv(T_w_mb)
+    m_local = _arm(sc.master, np.eye(4), "master")
+    # the master's links at the start, middle and end of its path (its base column excluded)
+    pts = [m_local.link_points(q_master[k]) for k in (0, len(q_master) // 2, len(q_master) - 1)]
+    pl = place_slave(
+        slave_local,
+        q_s_home,
+        T_mb_w @ start_w,
+        T_mb_w @ path_w,
+        np.concatenate([segment_points(p[1:]) for p in pts]),
+        float(pts[0][1, 2]),
+        spin_free=spin_free,
+        period_s=sc.timing.period_s,
+    )
+    return pl.T_mb_sb, pl.q_start, pl.as_dict(), pl.spin_rad
+
+
+def _reach_error(who: str, arm: Arm, T, q0, what: str, field: str, hint: str = "") -> ConfigError:
+    return ConfigError(f"{who} cannot reach {what}: {arm.why_unreachable(T, q0)}{hint}", field)
+
+
 def build_cell(sc: Scenario) -> Cell:
     """Build arms, frames and plans, and check that both arms can follow the whole path.
 
+    With ``frames.placement`` ``"auto"`` the slave's base is placed first
+    (:mod:`dualarm.sim.placement`); ``Cell.placement`` records where.
     Raises :class:`ConfigError` (field ``path``) naming the first sample that
-    is out of reach or near a singularity.
+    is out of reach or near a singularity, how far off it is and why.
     """
     T = sc.timing.period_s
     P = sc.dmc.P
-    chain = FrameChain(
-        sc.frames.world_to_master_base.matrix(),
-        sc.frames.master_base_to_slave_base.matrix(),
-        sc.frames.master_end_to_slave_tool.matrix(),
-    )
-    master = _arm(sc.master, chain.T_w_mb, "master")
-    slave = _arm(sc.slave, chain.T_w_sb, "slave")
-    q_s_home = np.radians(sc.slave.home_q_deg) if sc.slave.home_q_deg is not None else slave.q_nominal
-    q_m_home = np.radians(sc.master.home_q_deg) if sc.master.home_q_deg is not None else master.q_nominal
-    for who, arm, q in (("slave", slave, q_s_home), ("master", master, q_m_home)):
-        if not arm.within_limits(q):
-            raise ConfigError("home posture is outside the joint limits", f"{who}.home_q_deg")
-    T_home = slave.fk(q_s_home)
+    fr = sc.frames
+    auto = fr.mode == "auto"
+    T_w_mb = fr.world_to_master_base.matrix()
+    T_me_st = fr.master_end_to_slave_tool.matrix()
+    master = _arm(sc.master, T_w_mb, "master")
+    q_m_home = _home(sc.master, master, "master")
+    hint = ""
+    if not auto:
+        hint = '; frames.master_base_to_slave_base is placed by hand: frames.placement = "auto" places the slave for these arms'
+        chain = FrameChain(T_w_mb, fr.master_base_to_slave_base.matrix(), T_me_st)
+        slave = _arm(sc.slave, chain.T_w_sb, "slave")
+        q_s_home = _home(sc.slave, slave, "slave")
+        placement = {"mode": "manual"}
     pth = sc.path
     if pth.kind == "paper":
         K = sc.samples
         unit = pth.unit_m
         ks = np.arange(K + P + 1)
         ref_task = paper_reference(ks, pth.x_amplitude, pth.x_period_samples, pth.y, pth.z) * unit
+        # the slave's tool at home: given by its posture (manual), or facing the master's end at home (auto)
+        T_home = master.fk(q_m_home) @ T_me_st if auto else slave.fk(q_s_home)
         amp = np.radians(pth.torch_rpy_amplitude_deg)
         if np.any(amp != 0):
             phase = np.sin(2 * np.pi * ks / pth.torch_period_samples)
@@ -281,8 +324,14 @@ def build_cell(sc: Scenario) -> Cell:
         poses_st = np.repeat(np.eye(4)[None], len(ks), axis=0)
         poses_st[:, :3, :3] = R_st
         poses_st[:, :3, 3] = ref_task @ T_w_task[:3, :3].T + T_w_task[:3, 3]
-        T_me_st_path = np.repeat(chain.T_me_st[None], len(ks), axis=0)
-        master_plan = poses_st @ inv(chain.T_me_st)
+        T_me_st_path = np.repeat(T_me_st[None], len(ks), axis=0)
+        master_plan = poses_st @ inv(T_me_st)
+        # (by hand, the slave's home decides where the master must go)
+        q_master_plan = _ik_path(master, master_plan, q_m_home, T, "master", K, hint=hint)
+        if auto:
+            T_mb_sb, q_s_home, placement, _ = _place(sc, master, q_master_plan[: K + 1], T_home, poses_st[: K + 1], T_w_mb)
+            chain = FrameChain(T_w_mb, T_mb_sb, T_me_st)
+            slave = _arm(sc.slave, chain.T_w_sb, "slave")
         transient = 0.3 if sc.run.transient_s is None else sc.run.transient_s
         R_w_wp = np.eye(3)
     else:
@@ -311,13 +360,25 @@ def build_cell(sc: Scenario) -> Cell:
         master_plan = np.repeat(np.eye(4)[None], len(s_all), axis=0)
         master_plan[:, :3, :3] = R_w_wp
         master_plan[:, :3, 3] = frames_w[:, :3, 3]
+        q_master_plan = _ik_path(master, master_plan, q_m_home, T, "master", K)
+        # the torch's spin about its own axis is free: the one the slave's wrist has at home
+        from dualarm.sim.placement import spun, torch_spin
+
+        if auto:
+            T_mb_sb, q_start, placement, spin = _place(sc, master, q_master_plan[: K + 1], torch[0], torch[: K + 1], T_w_mb, spin_free=True)
+            chain = FrameChain(T_w_mb, T_mb_sb, T_me_st)
+            slave = _arm(sc.slave, chain.T_w_sb, "slave")
+        else:
+            spin = torch_spin(torch[0, :3, :3], slave.fk(q_s_home)[:3, :3])
+        torch = spun(torch, spin)
         T_me_st_path = np.linalg.inv(master_plan) @ torch
         poses_st = torch
         R_st = torch[:, :3, :3].copy()
+        q0 = q_start if auto else q_s_home
         try:
-            q_s_home = slave.ik(torch[0], q_s_home)
+            q_s_home = slave.ik(torch[0], q0, explain=False)
         except UnreachableTarget:
-            raise ConfigError("the slave cannot reach the torch pose at the seam's start", "path") from None
+            raise _reach_error("the slave", slave, torch[0], q0, "the torch pose at the seam's start", "path", hint) from None
         T_w_task = np.eye(4)
         T_w_task[:3, 3] = torch[0, :3, 3]
         ref_task = (torch[:, :3, 3] - T_w_task[:3, 3]) @ T_w_task[:3, :3]
@@ -326,9 +387,8 @@ def build_cell(sc: Scenario) -> Cell:
         if transient >= K * T:
             raise ConfigError("the start ramp is longer than the run", "run.transient_s")
     offset_plan = np.einsum("kij,kj->ki", master_plan[:, :3, :3], T_me_st_path[:, :3, 3])
-    q_master_plan = _ik_path(master, master_plan, q_m_home, T, "master", K)
     # the slave must be able to follow its desired path too (seeded from its start)
-    _ik_path(slave, poses_st[: K + 1], q_s_home, T, "slave", K)
+    _ik_path(slave, poses_st[: K + 1], q_s_home, T, "slave", K, hint=hint)
     start = np.zeros(3)
     if pth.kind == "paper":
         start = np.asarray(pth.start, dtype=float) * unit
@@ -336,9 +396,9 @@ def build_cell(sc: Scenario) -> Cell:
             T_start = T_home.copy()
             T_start[:3, 3] = T_home[:3, 3] + T_w_task[:3, :3] @ start
             try:
-                q_s_home = slave.ik(T_start, q_s_home)
+                q_s_home = slave.ik(T_start, q_s_home, explain=False)
             except UnreachableTarget:
-                raise ConfigError("slave start is out of reach", "path.start") from None
+                raise _reach_error("the slave", slave, T_start, q_s_home, "its start", "path.start", hint) from None
     sn = sc.sensor
     sensor = SensorConfig(
         rate_hz=sn.rate_hz,
@@ -371,4 +431,5 @@ def build_cell(sc: Scenario) -> Cell:
         transient_s=float(transient),
         disturbance_w=_disturbance(sc, K + 1, T, R_w_wp),
         seam_s_m=None if pth.kind == "paper" else s_all[: K + 1].copy(),
+        placement=placement,
     )

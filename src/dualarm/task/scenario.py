@@ -70,6 +70,9 @@ class ArmSpec(_Model):
     model: str = "Puma560"
     dh: list[DHRow] | None = None
     tool: Pose = Pose()
+    #: home posture (deg; a prismatic joint's value in mm); default: the
+    #: model's documented posture (:data:`dualarm.robot.models.HOME_POSTURES_DEG`),
+    #: for a custom table the best-conditioned posture in its joint ranges
     home_q_deg: Annotated[list[float], Field(min_length=6, max_length=6)] | None = None
 
     @field_validator("model")
@@ -98,11 +101,36 @@ class ServoSpec(_Model):
 
 
 class FramesSpec(_Model):
-    """The transform chain of eq. (1)-(2) and the held relative pose."""
+    """The transform chain of eq. (1)-(2) and the held relative pose.
 
+    ``placement``: ``"manual"`` takes ``master_base_to_slave_base`` as given
+    (the default when it is given); ``"auto"`` (the default without it)
+    places the slave's base upright, facing the master, where both tools
+    meet at the path's start with the best manipulability along the whole
+    path (see :func:`dualarm.sim.placement.place_slave`).  The default
+    ``master_end_to_slave_tool`` holds the torch 50 mm in front of the
+    master's end, pointing back at it.
+    """
+
+    placement: Literal["auto", "manual"] | None = None
     world_to_master_base: Pose = Pose()
-    master_base_to_slave_base: Pose = Pose()
-    master_end_to_slave_tool: Pose = Pose()
+    master_base_to_slave_base: Pose | None = None
+    master_end_to_slave_tool: Pose = Pose(xyz_m=[0.0, 0.0, 0.05], rpy_deg=[180.0, 0.0, 0.0])
+
+    @model_validator(mode="after")
+    def _placement(self):
+        if self.placement == "auto" and self.master_base_to_slave_base is not None:
+            raise ValueError('placement = "auto" places the slave base itself; drop master_base_to_slave_base or use "manual"')
+        if self.placement == "manual" and self.master_base_to_slave_base is None:
+            raise ValueError('placement = "manual" needs master_base_to_slave_base')
+        return self
+
+    @property
+    def mode(self) -> str:
+        """``"auto"`` or ``"manual"``: the placement in force."""
+        if self.placement is not None:
+            return self.placement
+        return "manual" if self.master_base_to_slave_base is not None else "auto"
 
 
 class TimingSpec(_Model):
@@ -221,7 +249,8 @@ class SensorSpec(_Model):
     noise_std_mm: Annotated[float, Field(ge=0)] = 0.0
     dropout_probability: Annotated[float, Field(ge=0, lt=1)] = 0.0
     max_range_mm: PositiveFloat = 300.0
-    mount: Pose = Pose()
+    #: sensor frame in the torch frame: 30 mm beside the torch (as in the paper preset)
+    mount: Pose = Pose(xyz_m=[0.0, 0.03, 0.0])
     orientation_noise_std_deg: Annotated[float, Field(ge=0)] = 0.0
     compensate_latency: bool = True
     #: track the master's deviation with a polynomial filter of this bandwidth
@@ -236,14 +265,17 @@ class DMCSpec(_Model):
 
     ``alpha`` (0 = off) closes a large error along a first-order path of time
     constant ``-period_s / ln(alpha)`` (see :class:`dualarm.control.DMC`).
+    The defaults are the paper preset's tuning (R = 3 keeps the commands
+    within what the joints can do; alpha = 0.985 softens the initial steps,
+    time constant 67 ms at 1 kHz).
     """
 
     P: Annotated[int, Field(ge=1)] = 50
     M: Annotated[int, Field(ge=1)] = 50
     Q: float | list[float] = 1.0
-    R: float | list[float] = 1.0
+    R: float | list[float] = 3.0
     h: Annotated[float, Field(ge=0)] = 1.0
-    alpha: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    alpha: Annotated[float, Field(ge=0, lt=1)] = 0.985
     model_length: Annotated[int, Field(ge=1)] = 300
     identification_step_mm: PositiveFloat = 1.0
     identification_step_deg: PositiveFloat = 0.1
@@ -459,6 +491,22 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+def _merge_scenario(base: dict, over: dict) -> dict:
+    """:func:`_merge`, where the overriding file's choice of placement wins.
+
+    ``frames.placement = "auto"`` drops an inherited
+    ``master_base_to_slave_base`` (a preset's hand placement for other arms);
+    a ``master_base_to_slave_base`` of its own drops an inherited ``placement``.
+    """
+    fo, fb = over.get("frames"), base.get("frames")
+    if isinstance(fo, dict) and isinstance(fb, dict):
+        if fo.get("placement") == "auto" and "master_base_to_slave_base" not in fo:
+            base = dict(base, frames={k: v for k, v in fb.items() if k != "master_base_to_slave_base"})
+        elif "master_base_to_slave_base" in fo and "placement" not in fo:
+            base = dict(base, frames={k: v for k, v in fb.items() if k != "placement"})
+    return _merge(base, over)
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a preset by name (see :func:`preset_names`) or a scenario TOML file by path.
 
@@ -517,7 +565,7 @@ def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> t
             raise _err(f"{source}: include: {f}: not valid TOML: {exc}", "include") from None
         if "extends" in frag or "include" in frag:
             raise _err(f"{source}: include: {f}: a fragment may not extend or include", "include")
-        data = _merge(frag, data)
+        data = _merge_scenario(frag, data)
     parent = data.pop("extends", None)
     if parent is not None:
         if not isinstance(parent, str):
@@ -529,7 +577,7 @@ def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> t
         if base_dir is not None and (parent.endswith(".toml") or "/" in parent):
             target = str(base_dir / parent)
         base, _ = _load_dict(target, chain + (s,))
-        data = _merge(base, data)
+        data = _merge_scenario(base, data)
     return data, source
 
 

@@ -143,6 +143,11 @@ def _seam_cell(tmp_path, path_table: str):
     return sc, build_cell(sc)
 
 
+#: geometric tolerance (mm) of the seam checks: 1e-9 m, far above the rounding of points a metre from the origin
+#: (~1e-16 m) and far below any conversion or placement error (>= 1e-3 mm)
+GEOM_TOL_MM = 1e-6
+
+
 def _plan_in_workpiece_frame(cell) -> np.ndarray:
     """Planned master-end positions (mm) in the workpiece frame: the master's end at home, from the toolbox's FK."""
     T_w_wp = _puma_fk(np.radians(PUMA_QN_DEG))  # master base = world, no tool
@@ -156,10 +161,10 @@ def test_circle_with_an_offset_centre_lies_on_its_circle(tmp_path):
         tmp_path, f'kind = "circle"\ncenter_mm = {c.tolist()}\nradius_mm = {r}\nstart_angle_deg = {a0}\nnormal = [0.0, 0.0, 1.0]'
     )
     p = _plan_in_workpiece_frame(cell)
-    np.testing.assert_allclose(p[:, 2], 0.0, atol=1e-6)  # in the plane through the centre, normal z (mm)
-    np.testing.assert_allclose(np.linalg.norm(p - c, axis=1), r, atol=1e-6)  # every sample at the radius (mm)
-    np.testing.assert_allclose(p[0], c + r * np.array([math.cos(math.radians(a0)), math.sin(math.radians(a0)), 0.0]), atol=1e-6)
-    np.testing.assert_allclose(p[-1], p[0], atol=1e-6)  # a full turn
+    np.testing.assert_allclose(p[:, 2], 0.0, atol=GEOM_TOL_MM)  # in the plane through the centre, normal z (mm)
+    np.testing.assert_allclose(np.linalg.norm(p - c, axis=1), r, atol=GEOM_TOL_MM)  # every sample at the radius (mm)
+    np.testing.assert_allclose(p[0], c + r * np.array([math.cos(math.radians(a0)), math.sin(math.radians(a0)), 0.0]), atol=GEOM_TOL_MM)
+    np.testing.assert_allclose(p[-1], p[0], atol=GEOM_TOL_MM)  # a full turn
     # counter-clockwise about the normal, once round: the unwrapped angle grows by 2 pi
     ang = np.unwrap(np.arctan2(p[:, 1] - c[1], p[:, 0] - c[0]))
     assert ang[-1] - ang[0] == pytest.approx(2 * math.pi, abs=1e-9)
@@ -167,8 +172,8 @@ def test_circle_with_an_offset_centre_lies_on_its_circle(tmp_path):
     # the centre of the points (a full, evenly timed turn but for the ramps): near c; and exactly c by a circle fit
     A = np.column_stack([2 * p[:, 0], 2 * p[:, 1], np.ones(len(p))])
     sol = np.linalg.lstsq(A, p[:, 0] ** 2 + p[:, 1] ** 2, rcond=None)[0]
-    np.testing.assert_allclose(sol[:2], c[:2], atol=1e-6)
-    assert math.sqrt(sol[2] + sol[0] ** 2 + sol[1] ** 2) == pytest.approx(r, abs=1e-6)
+    np.testing.assert_allclose(sol[:2], c[:2], atol=GEOM_TOL_MM)
+    assert math.sqrt(sol[2] + sol[0] ** 2 + sol[1] ** 2) == pytest.approx(r, abs=GEOM_TOL_MM)
 
 
 def test_arc_with_an_offset_centre_starts_ends_and_sweeps_as_given(tmp_path):
@@ -178,10 +183,10 @@ def test_arc_with_an_offset_centre_starts_ends_and_sweeps_as_given(tmp_path):
         f'kind = "arc"\ncenter_mm = {c.tolist()}\nradius_mm = {r}\nstart_angle_deg = {a0}\nsweep_deg = {sweep}\nnormal = [0.0, 0.0, 1.0]',
     )
     p = _plan_in_workpiece_frame(cell)
-    np.testing.assert_allclose(p[:, 2], 0.0, atol=1e-6)
-    np.testing.assert_allclose(np.linalg.norm(p - c, axis=1), r, atol=1e-6)
+    np.testing.assert_allclose(p[:, 2], 0.0, atol=GEOM_TOL_MM)
+    np.testing.assert_allclose(np.linalg.norm(p - c, axis=1), r, atol=GEOM_TOL_MM)
     for ang, row in ((a0, p[0]), (a0 + sweep, p[-1])):
-        np.testing.assert_allclose(row, c + r * np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang)), 0.0]), atol=1e-6)
+        np.testing.assert_allclose(row, c + r * np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang)), 0.0]), atol=GEOM_TOL_MM)
     # the length travelled is the arc's r * sweep (mm)
     assert np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) == pytest.approx(r * math.radians(sweep), rel=1e-6)
 
@@ -301,9 +306,9 @@ def test_task_frame_and_recorded_positions_by_hand(framed_paper):
     np.testing.assert_allclose(run.actual[idx], slave_w - origin, atol=1e-12)
     master_T = np.array([T_w_mb @ _puma_fk(run.q_master[k]) for k in idx])
     np.testing.assert_allclose(run.master_actual[idx], master_T[:, :3, 3] - origin, atol=1e-12)
-    # the relative-pose law: the reference is the master's actual end followed by T_me_st (IK residuals ~1e-9 m aside)
+    # the relative-pose law: the reference is the master's actual end followed by T_me_st
     ref_w = (master_T @ _by_hand(T_ME_ST))[:, :3, 3]
-    np.testing.assert_allclose(run.reference[idx], ref_w - origin, atol=1e-6)
+    np.testing.assert_allclose(run.reference[idx], ref_w - origin, atol=1e-12)
     # the paper's path in the task frame, one unit = unit_m (not in the master base's axes)
     k = np.arange(1, 1001)
     np.testing.assert_allclose(run.planned_reference[1:, 0] / res.unit_m, np.sin(2 * np.pi * k / 2000), atol=1e-12)

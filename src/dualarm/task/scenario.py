@@ -540,6 +540,8 @@ def _load_dict(name_or_path, chain: tuple, relative_to: Path | None = None) -> t
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise _err(f"{source}: not valid TOML: {exc}", "scenario") from None
+    if looks_like_path and not chain and "name" not in data:
+        data["name"] = Path(s).stem  # a file is called by its own name, not by the preset it extends
     pth = data.get("path")
     if looks_like_path and isinstance(pth, dict) and isinstance(pth.get("file"), str):
         f = Path(pth["file"])

@@ -16,7 +16,7 @@ from dualarm.task import scenario as S
 
 #: what every key means, with its unit
 DESCRIPTIONS: dict[str, str] = {
-    "name": "scenario name, used in reports",
+    "name": "scenario name, used in reports (a file without one is called by its file name, not by the preset it extends)",
     "description": "one line shown by `dualarm presets`",
     "seed": "seed of every random generator (sensor noise and dropouts, drift)",
     "extends": "start from this preset (or file, relative to this one); own keys override",

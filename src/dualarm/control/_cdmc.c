@@ -76,8 +76,8 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (wsn < o_r + PN || start < 0 || start >= N)
         Py_RETURN_NONE;
     /* a NaN or inf in y or w: refused before anything is changed.  x * 0 is +-0 for a finite x and
-       NaN otherwise, so the sums are 0 exactly when all are finite; four partial sums (the compiler
-       vectorises them) make it about 1 % of a sample, where a compare and branch per value cost 10 % */
+       NaN otherwise, so the sums are 0 exactly when all are finite.  Four partial sums (vectorised):
+       DMC.step on bench/run.py's problem measured -2 to +0.4 % (noise), where a compare per value cost 13 % */
     {
         double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
         const npy_intp n4 = PN - PN % 4;

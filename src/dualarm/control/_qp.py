@@ -804,9 +804,8 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
     bad = False
     for o in range(ny):
         bad |= (y[o] - y[o]) != 0.0
-    w_chk = w2.reshape(PN)
-    for r in range(PN):
-        bad |= (w_chk[r] - w_chk[r]) != 0.0
+    for v in w2.flat:
+        bad |= (v - v) != 0.0
     if bad:
         return NON_FINITE
     NY = N * ny

@@ -100,20 +100,20 @@ def test_custom_dh_scenario_file_equals_the_python_loop():
 
 
 def test_unreachable_command_fails_alike_in_both_engines():
-    """A controller that commands the torch out of reach: the same UnreachableTarget, at the same sample."""
+    """A controller that commands the torch out of reach: the same failure, at the same sample, in both engines."""
     sc = _short("paper", 200, dmc={"R": 1e-4, "alpha": 0.0}, servo={"max_acceleration_rad_s2": 5.0})
     cell, a = _cell_and_model(sc)
     errs, ctrls = [], []
     for engine in ("python", "compiled"):
         ctrl = make_controller("dmc", cell, a)
-        with pytest.raises(UnreachableTarget) as ei:
-            run_loop(cell, ctrl, "dmc", sc.seed, engine=engine)
-        errs.append(ei.value)
+        run = run_loop(cell, ctrl, "dmc", sc.seed, engine=engine)
+        assert run.failure is not None and len(run.t_s) == run.failure["sample"]
+        errs.append(run.failure)
         ctrls.append(ctrl)
     # same sample and target; the residual of a failed search is not compared (it is chaotic in the last bits)
-    strip = lambda e: re.sub(r"residual [^)]*", "residual", str(e))  # noqa: E731
-    assert strip(errs[0]) == strip(errs[1]) and errs[0].sample == errs[1].sample
-    assert "at sample" in str(errs[0])
+    strip = lambda e: re.sub(r"residual [^)]*", "residual", e["error"])  # noqa: E731
+    assert strip(errs[0]) == strip(errs[1]) and errs[0]["sample"] == errs[1]["sample"]
+    assert "at sample" in errs[0]["error"]
     # the controller stopped where the Python loop's did
     assert ctrls[0].k == ctrls[1].k > 0
     np.testing.assert_allclose(ctrls[1].u, ctrls[0].u, atol=1e-9)

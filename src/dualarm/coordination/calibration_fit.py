@@ -4,22 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualarm.coordination.calibration_files import (  # noqa: F401  (_atomic_write_text: for the command line)
-    COLUMNS,
-    _as_points,
-    _atomic_write_text,
-    _err,
-    points_csv_text,
-    read_points_csv,
-    result_to_json,
-    result_to_toml,
-    rpy_zyx,
-    write_points_csv,
-)
-from dualarm.coordination.calibration_geometry import (
-    MIN_SPREAD_M,
-    MIN_SPREAD_RATIO,
-)
+from dualarm.coordination.calibration_files import _as_points, _err
+from dualarm.coordination.calibration_geometry import MIN_SPREAD_M, MIN_SPREAD_RATIO
 from dualarm.coordination.calibration_geometry import kabsch as _kabsch
 
 

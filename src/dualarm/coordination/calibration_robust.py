@@ -7,23 +7,9 @@ from itertools import combinations
 
 import numpy as np
 
-from dualarm.coordination.calibration_files import (  # noqa: F401  (_atomic_write_text: for the command line)
-    COLUMNS,
-    _as_points,
-    _atomic_write_text,
-    _err,
-    points_csv_text,
-    read_points_csv,
-    result_to_json,
-    result_to_toml,
-    rpy_zyx,
-    write_points_csv,
-)
+from dualarm.coordination.calibration_files import _err
 from dualarm.coordination.calibration_fit import _check_spread, _residuals, fit_rigid
-from dualarm.coordination.calibration_geometry import (
-    MIN_SPREAD_M,
-    distinct_means,
-)
+from dualarm.coordination.calibration_geometry import MIN_SPREAD_M, distinct_means
 from dualarm.coordination.calibration_geometry import kabsch as _kabsch
 from dualarm.errors import ConfigError
 

@@ -1,23 +1,26 @@
-"""The compiled closed loop against the Python loop it replicates: every recorded array and the metrics."""
+"""The closed loop's two runners: fused (one compiled call) against stepwise (a Python loop over the same kernels).
+
+They run the same stage kernels on the same arrays, so every recorded array,
+the sensor counts, the prediction snapshots, the controller's final state
+and the metrics (timings aside) agree: to 1e-12 as required, and in fact
+bit for bit.
+"""
 
 from __future__ import annotations
 
 import math
-import re
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from dualarm import load_scenario, simulate
-from dualarm.coordination.frames import exp_so3, log_so3
+from dualarm.coordination.frames import exp_so3, exp_so3_into, log_so3_into
 from dualarm.coordination.sensor import LaserSensor, SensorConfig
-from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
+from dualarm.errors import ConfigError, MeasurementError
 from dualarm.report.metrics import without_timing
-from dualarm.robot import JointServo
-from dualarm.sim import _fast_loop as fl
 from dualarm.sim.cell import build_cell
-from dualarm.sim.closed_loop import make_controller, run_loop
+from dualarm.sim.closed_loop import fusable, make_controller, run_loop
 from dualarm.sim.identify import identify_step_response
 
 ARRAYS = (
@@ -40,7 +43,7 @@ def _cell_and_model(sc):
     return cell, identify_step_response(cell.slave_plant(), cell.q_slave_home, sc.dmc.model_length, 1e-3, cell.T_w_task[:3, :3])
 
 
-def _same_runs(a, b, atol=1e-9):
+def _same_runs(a, b, atol=1e-12):
     for nm in a.runs:
         ra, rb = a.runs[nm], b.runs[nm]
         for f in ARRAYS:
@@ -58,7 +61,7 @@ def _same_metrics(a, b, path="metrics"):
         for k in a:
             _same_metrics(a[k], b[k], f"{path}.{k}")
     elif isinstance(a, float):
-        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), path
+        assert a == pytest.approx(b, rel=1e-12, abs=1e-15), path
     else:
         assert a == b, path
 
@@ -82,54 +85,69 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_compiled_loop_equals_the_python_loop(case):
+def test_fused_equals_stepwise(case):
     name, samples, ctrls, sections = CASES[case]
     sc = _short(name, samples, **sections)
-    py = simulate(sc, ctrls, engine="python")
-    cp = simulate(sc, ctrls, engine="compiled")
-    _same_runs(cp, py)
-    _same_metrics(without_timing(cp.metrics), without_timing(py.metrics))
+    sw = simulate(sc, ctrls, engine="stepwise")
+    fu = simulate(sc, ctrls, engine="fused")
+    _same_runs(fu, sw)
+    _same_metrics(without_timing(fu.metrics), without_timing(sw.metrics))
+    for nm in ctrls:  # the same kernels on the same arrays: bit for bit
+        for f in ARRAYS:
+            np.testing.assert_array_equal(getattr(fu.runs[nm], f), getattr(sw.runs[nm], f), err_msg=f"{nm}.{f}")
 
 
-def test_custom_dh_scenario_file_equals_the_python_loop():
+def test_the_former_engine_names_are_the_runners():
+    sc = _short("paper", 120)
+    _same_runs(simulate(sc, ["dmc"], engine="compiled"), simulate(sc, ["dmc"], engine="fused"), atol=0.0)
+    _same_runs(simulate(sc, ["dmc"], engine="python"), simulate(sc, ["dmc"], engine="stepwise"), atol=0.0)
+
+
+def test_custom_dh_scenario_file_fused_equals_stepwise():
     from pathlib import Path
 
     sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "custom-dh-slave.toml")
     sc = sc.model_copy(update={"timing": sc.timing.model_copy(update={"samples": 300})})
-    _same_runs(simulate(sc, ["dmc"], engine="compiled"), simulate(sc, ["dmc"], engine="python"))
+    _same_runs(simulate(sc, ["dmc"], engine="fused"), simulate(sc, ["dmc"], engine="stepwise"))
 
 
-def test_unreachable_command_fails_alike_in_both_engines():
-    """A controller that commands the torch out of reach: the same failure, at the same sample, in both engines."""
+def test_unreachable_command_fails_alike_in_both_runners():
+    """A controller that commands the torch out of reach: the same failure, at the same sample, the same rows."""
     sc = _short("paper", 200, dmc={"R": 1e-4, "alpha": 0.0}, servo={"max_acceleration_rad_s2": 5.0})
     cell, a = _cell_and_model(sc)
-    errs, ctrls = [], []
-    for engine in ("python", "compiled"):
+    errs, ctrls, runs = [], [], []
+    for engine in ("stepwise", "fused"):
         ctrl = make_controller("dmc", cell, a)
         run = run_loop(cell, ctrl, "dmc", sc.seed, engine=engine)
         assert run.failure is not None and len(run.t_s) == run.failure["sample"]
         errs.append(run.failure)
         ctrls.append(ctrl)
-    # same sample and target; the residual of a failed search is not compared (it is chaotic in the last bits)
-    strip = lambda e: re.sub(r"residual [^)]*", "residual", e["error"])  # noqa: E731
-    assert strip(errs[0]) == strip(errs[1]) and errs[0]["sample"] == errs[1]["sample"]
-    assert "at sample" in errs[0]["error"]
-    # the controller stopped where the Python loop's did
+        runs.append(run)
+    # the same sample, target and residual (one IK kernel runs in both), and the rows up to it
+    assert errs[0] == errs[1] and "at sample" in errs[0]["error"]
+    assert errs[0]["sample"] == len(runs[1].t_s) >= 1
+    for f in ARRAYS:
+        np.testing.assert_array_equal(getattr(runs[0], f), getattr(runs[1], f), err_msg=f)
+    # the controller stopped where the other runner's did
     assert ctrls[0].k == ctrls[1].k > 0
-    np.testing.assert_allclose(ctrls[1].u, ctrls[0].u, atol=1e-9)
-    np.testing.assert_allclose(ctrls[1].last_move, ctrls[0].last_move, atol=1e-9)
+    np.testing.assert_array_equal(ctrls[1].u, ctrls[0].u)
+    np.testing.assert_array_equal(ctrls[1].last_move, ctrls[0].last_move)
 
 
 def test_engine_choice_is_checked():
     sc = _short("paper-limited", 50)
     cell, a = _cell_and_model(sc)
     qdmc = make_controller("qdmc", cell, a)
-    with pytest.raises(ConfigError, match="engine"):
-        run_loop(cell, qdmc, "qdmc", 0, engine="compiled")
+    for engine in ("fused", "compiled"):
+        with pytest.raises(ConfigError, match="engine"):
+            run_loop(cell, qdmc, "qdmc", 0, engine=engine)
     with pytest.raises(ConfigError, match="engine"):
         run_loop(cell, make_controller("dmc", cell, a), "dmc", 0, engine="fast")
-    # auto falls back to the Python loop for QDMC and compiles DMC
-    assert not fl.supports(qdmc) and fl.supports(make_controller("dmc", cell, a))
+    # auto runs QDMC stepwise and fuses DMC (on its compiled workspace) and PID
+    assert not fusable(qdmc) and fusable(make_controller("dmc", cell, a)) and fusable(make_controller("pid", cell, a))
+    from dualarm.control import DMC
+
+    assert not fusable(DMC(a, 50, 5, backend="numpy"))
 
 
 def test_sensor_draws_are_the_acquisitions_random_numbers():
@@ -152,44 +170,28 @@ def test_sensor_draws_are_the_acquisitions_random_numbers():
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-5, 0.7, 2.5, math.pi - 2e-3, math.pi - 1e-4, math.pi - 1e-9])
-def test_compiled_rotation_vector_round_trip(angle):
+def test_the_loops_rotation_kernels_against_scipy(angle):
+    """exp_so3_into / log_so3_into (what the loop runs) against scipy's Rotation, near 0 and near pi too."""
     rng = np.random.default_rng(int(angle * 1e6) % 1000)
     for _ in range(5):
         ax = rng.normal(size=3)
         w = angle * ax / np.linalg.norm(ax)
         R = np.empty((3, 3))
-        fl.exp_so3_into(w[0], w[1], w[2], R)
-        np.testing.assert_allclose(R, exp_so3(w), atol=1e-15)
+        exp_so3_into(w[0], w[1], w[2], R)
+        np.testing.assert_allclose(R, Rotation.from_rotvec(w).as_matrix(), atol=1e-15)
         out = np.empty(3)
-        fl.log_so3_into(R, out)
-        ref = log_so3(R) if angle < math.pi - 1e-3 else Rotation.from_matrix(R).as_rotvec()
+        log_so3_into(R, out)
         if angle > math.pi - 1e-6:  # +-w are the same rotation there; compare as rotations
-            np.testing.assert_allclose(exp_so3(out), R, atol=1e-12)
+            np.testing.assert_allclose(Rotation.from_rotvec(out).as_matrix(), R, atol=1e-12)
             assert np.linalg.norm(out) == pytest.approx(angle, abs=1e-9)
         else:
-            np.testing.assert_allclose(out, ref, atol=1e-12)
+            np.testing.assert_allclose(out, Rotation.from_matrix(R).as_rotvec(), atol=1e-12)
 
 
-def test_compiled_servo_step_equals_joint_servo_with_limits_active():
-    rng = np.random.default_rng(4)
-    sv = JointServo(6, 8.0, 0.7, 1e-3, max_velocity_rad_s=1.0, max_acceleration_rad_s2=20.0)
-    q0 = rng.normal(size=6)
-    sv.reset(q0)
-    q, qd = q0.copy(), np.zeros(6)
-    limited = 0
-    for k in range(300):
-        cmd = q0 + (0.5 if k < 150 else -0.5) * np.sin(np.arange(6) + 1.0)
-        sv.step(cmd)
-        limited += int(sv.limited.any())
-        fl.servo_step(q, qd, cmd, sv._phi, sv._gam, sv.max_velocity, sv.max_acceleration, 1e-3)
-        np.testing.assert_array_equal(q, sv.q)
-        np.testing.assert_array_equal(qd, sv.qd)
-    assert limited > 20  # the limits were really exercised
-
-
-def test_compiled_loop_reports_controller_step_times():
+@pytest.mark.parametrize("engine", ["fused", "stepwise"])
+def test_both_runners_report_controller_step_times(engine):
     sc = _short("paper", 400)
-    r = simulate(sc, ["dmc"], engine="compiled").runs["dmc"]
+    r = simulate(sc, ["dmc"], engine=engine).runs["dmc"]
     assert r.step_time_s.shape == (400,)
     assert np.all(np.isfinite(r.step_time_s)) and np.all(r.step_time_s > 0)  # how fast: `make bench` (compiled loop, DMC step inside)
 
@@ -221,16 +223,16 @@ def test_compiled_ik_path_names_the_failing_sample_as_the_reference_does():
     assert msgs[0] == msgs[1] and "sample 25" in msgs[0]
 
 
-def test_pid_state_after_a_compiled_run_is_the_python_loops():
+def test_pid_state_after_a_fused_run_is_the_stepwise_runs():
     sc = _short("paper", 300)
     cell, a = _cell_and_model(sc)
     pids = []
-    for engine in ("python", "compiled"):
+    for engine in ("stepwise", "fused"):
         pid = make_controller("pid", cell, a)
         run_loop(cell, pid, "pid", sc.seed, engine=engine)
         pids.append(pid)
     for attr in ("u", "last_move", "last_error", "integral"):
-        np.testing.assert_allclose(getattr(pids[1], attr), getattr(pids[0], attr), atol=1e-12, err_msg=attr)
+        np.testing.assert_array_equal(getattr(pids[1], attr), getattr(pids[0], attr), err_msg=attr)
     assert pids[0].k == pids[1].k == 300
 
 
@@ -240,16 +242,20 @@ def test_a_controller_that_does_not_fit_the_scenario_fails_alike():
     sc = _short("paper", 100)
     cell, a = _cell_and_model(sc)
     msgs = []
-    for engine in ("python", "compiled"):
+    for engine in ("stepwise", "fused"):
         with pytest.raises(ConfigError) as ei:
             run_loop(cell, DMC(a, 20, 5), "dmc", sc.seed, engine=engine)  # P = 20, the scenario's horizon is 50
         msgs.append(str(ei.value))
     assert msgs[0] == msgs[1] and "reference" in msgs[0]
 
 
-def test_compiled_engine_refuses_qdmc_before_any_work():
-    with pytest.raises(ConfigError, match="engine"):
-        simulate(_short("paper-limited", 100), ["dmc", "qdmc"], engine="compiled")
+def test_fused_engine_refuses_qdmc_before_any_work(monkeypatch):
+    from dualarm.sim import closed_loop
+
+    monkeypatch.setattr(closed_loop, "build_cell", lambda sc: pytest.fail("work was done before the refusal"))
+    for engine in ("fused", "compiled"):
+        with pytest.raises(ConfigError, match="engine"):
+            simulate(_short("paper-limited", 100), ["dmc", "qdmc"], engine=engine)
 
 
 def test_single_thread_blas_restores_the_limits_after_overlapping_uses():
@@ -288,8 +294,8 @@ FRAME_FAULTS = {60: [np.nan, 0.0, 0.0], 61: [0.0, np.inf, 0.0], 62: [0.0, 0.0, -
 
 
 @pytest.mark.parametrize("controllers", [["dmc", "pid"], ["dmc:pose"]])
-def test_non_finite_frames_are_dropped_alike_by_both_engines(monkeypatch, controllers):
-    """A frame with a NaN or inf is a dropped measurement in both engines; the commands stay finite."""
+def test_non_finite_frames_are_dropped_alike_by_both_runners(monkeypatch, controllers):
+    """A frame with a NaN or inf is a dropped measurement in both runners; the commands stay finite."""
     from dualarm.sim import closed_loop
 
     class FaultyLaser(LaserSensor):
@@ -298,10 +304,10 @@ def test_non_finite_frames_are_dropped_alike_by_both_engines(monkeypatch, contro
             self.set_frame_faults(FRAME_FAULTS)
 
     sc = _short("paper", 400, sensor={"latency_ms": 3.0, "noise_std_mm": 0.02, "deviation_filter_hz": 20.0})
-    clean = simulate(sc, controllers, engine="compiled")
+    clean = simulate(sc, controllers, engine="fused")
     monkeypatch.setattr(closed_loop, "LaserSensor", FaultyLaser)
-    py = simulate(sc, controllers, engine="python")
-    cp = simulate(sc, controllers, engine="compiled")
+    py = simulate(sc, controllers, engine="stepwise")
+    cp = simulate(sc, controllers, engine="fused")
     _same_runs(cp, py)
     _same_metrics(without_timing(cp.metrics), without_timing(py.metrics))
     n_bad = 5  # the NaN or inf frames; all acquired (1 kHz laser, no dropouts, in range)
@@ -319,11 +325,11 @@ def test_non_finite_frames_are_dropped_alike_by_both_engines(monkeypatch, contro
 
 
 @pytest.mark.parametrize("ctrl", ["dmc", "pid"])
-def test_a_non_finite_controller_input_fails_alike_in_both_engines(ctrl):
-    """A NaN in the master's plan reaches the reference over the horizon: both engines refuse it at the same sample."""
+def test_a_non_finite_controller_input_fails_alike_in_both_runners(ctrl):
+    """A NaN in the master's plan reaches the reference over the horizon: both runners refuse it at the same sample."""
     sc = _short("paper", 200)
     errs, ctrls = [], []
-    for engine in ("python", "compiled"):
+    for engine in ("stepwise", "fused"):
         cell, a = _cell_and_model(sc)
         cell.master_plan[150, 0, 3] = np.nan  # first seen at sample 100, horizon row 49
         c = make_controller(ctrl, cell, a)
@@ -333,7 +339,7 @@ def test_a_non_finite_controller_input_fails_alike_in_both_engines(ctrl):
         ctrls.append(c)
     assert str(errs[0]) == str(errs[1]) == "reference[49, 0] is nan"
     assert errs[0].argument == errs[1].argument == "reference"
-    # the controller took the samples before and refused this one, in both engines
+    # the controller took the samples before and never saw this one, in both runners
     assert ctrls[0].k == ctrls[1].k == 100
     np.testing.assert_allclose(ctrls[1].u, ctrls[0].u, atol=1e-9)
     assert np.all(np.isfinite(ctrls[1].u))

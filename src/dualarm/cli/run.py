@@ -70,9 +70,10 @@ def add_parser(sub) -> None:
     )
     r.add_argument(
         "--engine",
-        choices=("auto", "compiled", "python"),
+        choices=("auto", "fused", "stepwise", "compiled", "python"),
         default="auto",
-        help="closed-loop implementation: compiled (numba, DMC and PID), python (the reference), auto (compiled where possible)",
+        help="closed-loop runner: fused (one compiled call; DMC and PID), stepwise (the same compiled stages from a "
+        "Python loop; any controller), auto (fused where possible); compiled and python: former names of fused and stepwise",
     )
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     r.add_argument("--strict", action="store_true", help="treat warnings as errors: exit 4 after writing the results")

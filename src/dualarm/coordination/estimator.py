@@ -19,13 +19,150 @@ discount ``theta = exp(-2 pi filter_hz dt)``), and the deviation is carried
 forward along that polynomial: to now (over the latency) and over the
 controller's horizon (:meth:`MasterEndEstimator.deviation_at`).  A master
 that vibrates or drifts is then followed without the lag of a held estimate.
+
+One implementation: :func:`estimator_step` and :func:`deviation_at_into`,
+compiled kernels on a flat state array (layout below), are what
+:class:`MasterEndEstimator` calls and what the closed loop
+(:mod:`dualarm.sim.loop`) calls.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
+import numpy as np
+from numba import njit
+
+from dualarm._jitcache import drop_stale
+from dualarm.coordination.frames import mul3_into
 from dualarm.coordination.sensor import Measurement
+
+#: the state array (float64): deviation (m), its rate (m/s) and acceleration
+#: (m/s^2) now; the tracker's deviation, rate, acceleration at its last
+#: acquisition; whether it has one and that acquisition's sample; updates,
+#: age (samples), refused measurements; the orientation deviation (3x3, row-major)
+DEV, RATE, ACC, F_D, F_V, F_A = 0, 3, 6, 9, 12, 15
+HAS_FILT, F_J, UPDATES, AGE, REJECTED, DEV_R = 18, 19, 20, 21, 22, 23
+STATE_SIZE = 32
+#: the settings array (float64): compensate latency (0/1), filter on (0/1), order (1/2), filter_hz, period_s
+SETTINGS_SIZE = 5
+
+
+def estimator_state() -> np.ndarray:
+    """A fresh state: no deviation, identity orientation deviation, no tracker."""
+    st = np.zeros(STATE_SIZE)
+    st[DEV_R : DEV_R + 9] = np.eye(3).reshape(9)
+    return st
+
+
+@njit(cache=True, nogil=True)
+def _carry(st, T, k):  # pragma: no cover - compiled
+    """Deviation, rate and acceleration at sample k from the tracker's state."""
+    tau = (k - st[F_J]) * T
+    for c in range(3):
+        st[DEV + c] = st[F_D + c] + st[F_V + c] * tau + 0.5 * st[F_A + c] * tau * tau
+        st[RATE + c] = st[F_V + c] + st[F_A + c] * tau
+        st[ACC + c] = st[F_A + c]
+
+
+@njit(cache=True, nogil=True)
+def _track(st, cfg, j, d):  # pragma: no cover - compiled
+    """Fading-memory polynomial tracker update with the deviation d (3-tuple, m) of a measurement acquired at sample j."""
+    if st[HAS_FILT] == 0.0:
+        st[HAS_FILT] = 1.0
+        st[F_J] = j
+        for c in range(3):
+            st[F_D + c] = d[c]
+            st[F_V + c] = 0.0
+            st[F_A + c] = 0.0
+        return
+    T = cfg[4]
+    dt = max(j - st[F_J], 1.0) * T
+    # discount per update so that the tracker's bandwidth is about filter_hz
+    th = math.exp(-2.0 * math.pi * cfg[3] * dt)
+    order = int(cfg[2])
+    for c in range(3):
+        d_pred = st[F_D + c] + st[F_V + c] * dt + 0.5 * st[F_A + c] * dt * dt
+        v_pred = st[F_V + c] + st[F_A + c] * dt
+        r = d[c] - d_pred
+        if order == 1:
+            alpha, beta = 1.0 - th**2, (1.0 - th) ** 2
+            st[F_D + c] = d_pred + alpha * r
+            st[F_V + c] = v_pred + (beta / dt) * r
+            st[F_A + c] = 0.0
+        else:
+            alpha = 1.0 - th**3
+            beta = 1.5 * (1.0 - th) ** 2 * (1.0 + th)
+            gamma = 0.5 * (1.0 - th) ** 3
+            st[F_D + c] = d_pred + alpha * r
+            st[F_V + c] = v_pred + (beta / dt) * r
+            st[F_A + c] = st[F_A + c] + (2.0 * gamma / dt**2) * r
+    st[F_J] = j
+
+
+@njit(cache=True, nogil=True)
+def estimator_step(st, cfg, k, delivered, j_acq, pos, rot, has_rot, Ts, p_plan, R_plan, has_R_plan, R_tmp):  # pragma: no cover - compiled
+    """Sample ``k``: fold in a delivered measurement (if ``delivered``) and carry the estimate to now.
+
+    ``st`` the state, ``cfg`` the settings (see STATE_SIZE, SETTINGS_SIZE).
+    The measurement was acquired at ``j_acq``: master end ``pos`` (3,) m in
+    the sensor frame and, with ``has_rot``, its orientation ``rot`` (3x3)
+    there.  ``Ts`` (4x4) is the sensor pose and ``p_plan`` (3,) (and, with
+    ``has_R_plan``, ``R_plan`` (3x3)) the master end's plan, all in the world
+    at the sample the measurement is combined with (``j_acq`` when
+    compensating latency, else ``k``).  ``R_tmp``: 3x3 scratch.  A
+    measurement with a NaN or inf is refused (``REJECTED``) and the sample
+    goes on as one without.  Returns True when the measurement was used.
+    """
+    if delivered:
+        for c in range(3):
+            delivered = delivered and math.isfinite(pos[c])
+            if has_rot:
+                for i in range(3):
+                    delivered = delivered and math.isfinite(rot[c, i])
+        if not delivered:
+            st[REJECTED] += 1.0
+    if not delivered:
+        st[AGE] += 1.0
+        if st[HAS_FILT] != 0.0:
+            _carry(st, cfg[4], k)
+        return False
+    d = (
+        Ts[0, 0] * pos[0] + Ts[0, 1] * pos[1] + Ts[0, 2] * pos[2] + Ts[0, 3] - p_plan[0],
+        Ts[1, 0] * pos[0] + Ts[1, 1] * pos[1] + Ts[1, 2] * pos[2] + Ts[1, 3] - p_plan[1],
+        Ts[2, 0] * pos[0] + Ts[2, 1] * pos[1] + Ts[2, 2] * pos[2] + Ts[2, 3] - p_plan[2],
+    )
+    if cfg[1] == 0.0:
+        for c in range(3):
+            st[DEV + c] = d[c]
+    else:
+        _track(st, cfg, j_acq, d)
+        _carry(st, cfg[4], k)
+    if has_rot and has_R_plan:
+        # orientation deviation: (R_s(j) R_rel) R_me_plan(j)^T
+        mul3_into(Ts[:3, :3], rot, R_tmp)
+        for i in range(3):  # st's DEV_R block = R_tmp @ R_plan^T, row-major
+            for j in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += R_tmp[i, m] * R_plan[j, m]
+                st[DEV_R + 3 * i + j] = acc
+    st[AGE] = k - j_acq
+    st[UPDATES] += 1.0
+    return True
+
+
+@njit(cache=True, nogil=True)
+def deviation_at_into(st, h, out, o):  # pragma: no cover - compiled
+    """out[o:o+3] = the deviation (m) ``h`` seconds after the current sample, along the tracker's polynomial."""
+    for c in range(3):
+        out[o + c] = st[DEV + c] + st[RATE + c] * h + 0.5 * st[ACC + c] * h * h
+
+
+@njit(cache=True, nogil=True)
+def _deviation_at_many(st, hs, out):  # pragma: no cover - compiled
+    for i in range(hs.shape[0]):
+        deviation_at_into(st, hs[i], out[i], 0)
 
 
 class MasterEndEstimator:
@@ -33,7 +170,8 @@ class MasterEndEstimator:
 
     ``deviation_m`` (3,) is the position deviation (m); ``deviation_R`` (3x3)
     the orientation deviation, a rotation applied on the left of the planned
-    orientation (identity when the sensor reports no orientation).
+    orientation (identity when the sensor reports no orientation).  The
+    state lives in one array (see ``DEV`` ...), the kernels do the work.
     """
 
     def __init__(self, compensate_latency: bool = True, filter_hz: float | None = None, period_s: float = 1e-3, order: int = 1):
@@ -45,52 +183,65 @@ class MasterEndEstimator:
         self.period_s = period_s
         self.reset()
 
+    @property
+    def settings(self) -> np.ndarray:
+        """The kernels' settings array: [compensate, filter on, order, filter_hz, period_s]."""
+        fh = self.filter_hz
+        return np.array([1.0 if self.compensate_latency else 0.0, 0.0 if fh is None else 1.0, float(self.order),
+                         0.0 if fh is None else float(fh), float(self.period_s)])
+
     def reset(self, deviation_m=None) -> None:
-        self.deviation_m = np.zeros(3) if deviation_m is None else np.array(deviation_m, dtype=float)
-        self.deviation_R = np.eye(3)
-        #: estimated rate (m/s) and acceleration (m/s^2) of the position deviation, at the current sample
-        self.rate_m_s = np.zeros(3)
-        self.accel_m_s2 = np.zeros(3)
-        self._filt = None  # (acquired_k, deviation, rate, acceleration) at acquisition
-        self.age_samples = 0
-        self.updates = 0
-        #: measurements refused because they were not finite (NaN or inf): treated as no measurement
-        self.rejected = 0
+        self._st = estimator_state()
+        if deviation_m is not None:
+            self._st[DEV : DEV + 3] = np.asarray(deviation_m, dtype=float).reshape(3)
+        self._cfg = self.settings
 
-    def _track(self, j: int, d_meas: np.ndarray) -> None:
-        """Fading-memory polynomial tracker update with a measurement acquired at sample j."""
-        T = self.period_s
-        if self._filt is None:
-            self._filt = (j, d_meas.copy(), np.zeros(3), np.zeros(3))
-            return
-        j0, d0, v0, a0 = self._filt
-        dt = max(j - j0, 1) * T
-        # discount per update so that the tracker's bandwidth is about filter_hz
-        th = np.exp(-2.0 * np.pi * self.filter_hz * dt)
-        d_pred = d0 + v0 * dt + 0.5 * a0 * dt * dt
-        v_pred = v0 + a0 * dt
-        r = d_meas - d_pred
-        if self.order == 1:
-            alpha, beta = 1.0 - th**2, (1.0 - th) ** 2
-            self._filt = (j, d_pred + alpha * r, v_pred + (beta / dt) * r, np.zeros(3))
-        else:
-            alpha = 1.0 - th**3
-            beta = 1.5 * (1.0 - th) ** 2 * (1.0 + th)
-            gamma = 0.5 * (1.0 - th) ** 3
-            self._filt = (j, d_pred + alpha * r, v_pred + (beta / dt) * r, a0 + (2.0 * gamma / dt**2) * r)
+    @property
+    def state(self) -> np.ndarray:
+        """The state array itself (layout DEV ... DEV_R), as :func:`estimator_step` updates it."""
+        return self._st
 
-    def _carry(self, k: int) -> None:
-        """Deviation, rate and acceleration at sample k from the tracker's state."""
-        j0, d0, v0, a0 = self._filt
-        tau = (k - j0) * self.period_s
-        self.deviation_m = d0 + v0 * tau + 0.5 * a0 * tau * tau
-        self.rate_m_s = v0 + a0 * tau
-        self.accel_m_s2 = a0
+    @property
+    def deviation_m(self) -> np.ndarray:
+        """The position deviation (m) at the current sample, (3,)."""
+        return self._st[DEV : DEV + 3].copy()
+
+    @property
+    def rate_m_s(self) -> np.ndarray:
+        """Estimated rate of the position deviation (m/s) at the current sample, (3,)."""
+        return self._st[RATE : RATE + 3].copy()
+
+    @property
+    def accel_m_s2(self) -> np.ndarray:
+        """Estimated acceleration of the position deviation (m/s^2) at the current sample, (3,)."""
+        return self._st[ACC : ACC + 3].copy()
+
+    @property
+    def deviation_R(self) -> np.ndarray:
+        """The orientation deviation (3x3), applied on the left of the planned orientation."""
+        return self._st[DEV_R : DEV_R + 9].reshape(3, 3).copy()
+
+    @property
+    def age_samples(self) -> int:
+        """Samples since the acquisition of the last measurement used."""
+        return int(self._st[AGE])
+
+    @property
+    def updates(self) -> int:
+        """Measurements folded in."""
+        return int(self._st[UPDATES])
+
+    @property
+    def rejected(self) -> int:
+        """Measurements refused because they were not finite (NaN or inf): treated as no measurement."""
+        return int(self._st[REJECTED])
 
     def deviation_at(self, horizon_s: np.ndarray) -> np.ndarray:
         """Deviation (m) at the current sample plus ``horizon_s`` (n,) seconds: (n, 3), along the tracker's polynomial."""
-        h = np.asarray(horizon_s, dtype=float)[:, None]
-        return self.deviation_m + self.rate_m_s * h + 0.5 * self.accel_m_s2 * h * h
+        h = np.ascontiguousarray(horizon_s, dtype=float).reshape(-1)
+        out = np.empty((h.size, 3))
+        _deviation_at_many(self._st, h, out)
+        return out
 
     def update(self, k: int, meas: Measurement | None, T_w_sensor_at, p_w_me_plan_at, R_w_me_plan_at=None) -> np.ndarray:
         """Fold in a delivered measurement (if any) and return the current position deviation estimate (m).
@@ -102,30 +253,24 @@ class MasterEndEstimator:
         (counted in :attr:`rejected`) and the sample goes on as one without a
         measurement: the estimate never turns non-finite.
         """
-        if meas is not None and not (
-            np.isfinite(meas.position_m).all() and (meas.rotation is None or np.isfinite(meas.rotation).all())
-        ):
-            self.rejected += 1
-            meas = None
+        c = np.ascontiguousarray
         if meas is None:
-            self.age_samples += 1
-            if self._filt is not None:
-                self._carry(k)
+            z3, z33 = np.zeros(3), np.zeros((3, 3))
+            estimator_step(self._st, self._cfg, k, False, 0, z3, z33, False, np.eye(4), z3, z33, False, np.empty((3, 3)))
             return self.deviation_m
         j = meas.acquired_k if self.compensate_latency else k
-        T = T_w_sensor_at(j)
-        p_me = T[:3, :3] @ meas.position_m + T[:3, 3]
-        d = p_me - p_w_me_plan_at(j)
-        if self.filter_hz is None:
-            self.deviation_m = d
-        else:
-            self._track(meas.acquired_k, d)
-            self._carry(k)
-        if meas.rotation is not None and R_w_me_plan_at is not None:
-            self.deviation_R = (T[:3, :3] @ meas.rotation) @ np.asarray(R_w_me_plan_at(j)).T
-        self.age_samples = k - meas.acquired_k
-        self.updates += 1
+        has_rot = meas.rotation is not None
+        has_R = has_rot and R_w_me_plan_at is not None
+        estimator_step(
+            self._st, self._cfg, k, True, meas.acquired_k, c(meas.position_m, dtype=float),
+            c(meas.rotation, dtype=float) if has_rot else np.zeros((3, 3)), has_rot,
+            c(T_w_sensor_at(j), dtype=float), c(p_w_me_plan_at(j), dtype=float),
+            c(R_w_me_plan_at(j), dtype=float) if has_R else np.eye(3), has_R, np.empty((3, 3)),
+        )
         return self.deviation_m
 
 
-__all__ = ["MasterEndEstimator"]
+__all__ = ["MasterEndEstimator", "deviation_at_into", "estimator_state", "estimator_step"]
+
+# the kernels above call frames' kernels: a change there must recompile them
+drop_stale(estimator_step, __file__, ["coordination/frames.py"])

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from numba import njit
 from spatialmath import base as smb
 
 
@@ -67,76 +67,151 @@ def rotation_error(R_actual, R_desired) -> np.ndarray:
     return np.asarray(smb.trlog(R, twist=True), dtype=float) if not np.allclose(R, np.eye(3)) else np.zeros(3)
 
 
-def _exp_one(x: float, y: float, z: float) -> np.ndarray:
+# ------------------------------------------------------------ compiled kernels
+# The one implementation of the per-sample frame arithmetic: the public
+# functions below and the closed loop (dualarm.sim.loop) call these.
+@njit(cache=True, nogil=True)
+def mul3_into(A, B, out):  # pragma: no cover - compiled
+    """out = A @ B for 3x3 matrices (out must not alias A or B)."""
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for m in range(3):
+                s += A[i, m] * B[m, j]
+            out[i, j] = s
+
+
+@njit(cache=True, nogil=True)
+def mul3t_into(A, B, out):  # pragma: no cover - compiled
+    """out = A @ B.T for 3x3 matrices (out must not alias A or B)."""
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for m in range(3):
+                s += A[i, m] * B[j, m]
+            out[i, j] = s
+
+
+@njit(cache=True, nogil=True)
+def mul4_into(A, B, out):  # pragma: no cover - compiled
+    """out = A @ B for 4x4 transforms (out must not alias A or B)."""
+    for i in range(4):
+        for j in range(4):
+            s = 0.0
+            for m in range(4):
+                s += A[i, m] * B[m, j]
+            out[i, j] = s
+
+
+@njit(cache=True, nogil=True)
+def to_task_into(p, T_w_task, out, o):  # pragma: no cover - compiled
+    """out[o:o+3] = R^T (p - t): a world point (m) in the task frame ``T_w_task`` = [R t]."""
+    d0 = p[0] - T_w_task[0, 3]
+    d1 = p[1] - T_w_task[1, 3]
+    d2 = p[2] - T_w_task[2, 3]
+    for c in range(3):
+        out[o + c] = d0 * T_w_task[0, c] + d1 * T_w_task[1, c] + d2 * T_w_task[2, c]
+
+
+@njit(cache=True, nogil=True)
+def exp_so3_into(x, y, z, out):  # pragma: no cover - compiled
+    """Rotation matrix of the rotation vector (x, y, z) (rad) into ``out`` (3x3), Rodrigues.
+
+    Below 1e-8 rad the first order ``I + [w]x`` (exact to rounding there).
+    """
     th = math.sqrt(x * x + y * y + z * z)
     if th < 1e-8:
-        return np.array([[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]])
+        out[0, 0], out[0, 1], out[0, 2] = 1.0, -z, y
+        out[1, 0], out[1, 1], out[1, 2] = z, 1.0, -x
+        out[2, 0], out[2, 1], out[2, 2] = -y, x, 1.0
+        return
     kx, ky, kz = x / th, y / th, z / th
     s, c = math.sin(th), 1.0 - math.cos(th)
-    return np.array(
-        [
-            [1.0 - c * (ky * ky + kz * kz), -s * kz + c * kx * ky, s * ky + c * kx * kz],
-            [s * kz + c * kx * ky, 1.0 - c * (kx * kx + kz * kz), -s * kx + c * ky * kz],
-            [-s * ky + c * kx * kz, s * kx + c * ky * kz, 1.0 - c * (kx * kx + ky * ky)],
-        ]
-    )
+    out[0, 0] = 1.0 - c * (ky * ky + kz * kz)
+    out[0, 1] = -s * kz + c * kx * ky
+    out[0, 2] = s * ky + c * kx * kz
+    out[1, 0] = s * kz + c * kx * ky
+    out[1, 1] = 1.0 - c * (kx * kx + kz * kz)
+    out[1, 2] = -s * kx + c * ky * kz
+    out[2, 0] = -s * ky + c * kx * kz
+    out[2, 1] = s * kx + c * ky * kz
+    out[2, 2] = 1.0 - c * (kx * kx + ky * ky)
+
+
+@njit(cache=True, nogil=True)
+def log_so3_into(R, out):  # pragma: no cover - compiled
+    """Rotation vector (rad) of the rotation matrix R into ``out`` (3,).
+
+    Closed form ``theta / (2 sin theta) * vee(R - R^T)``; within 1e-3 rad
+    of pi, where it loses accuracy, the axis comes from the symmetric part
+    and the angle from both parts (atan2): agrees with scipy's ``Rotation``
+    (the tests' reference) to ~1e-12 at every angle.
+    """
+    vx, vy, vz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    c = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5))
+    th = math.acos(c)
+    if th > math.pi - 1e-3:
+        # R + R^T = 2 cos(th) I + 2 (1 - cos(th)) k k^T: the largest diagonal gives the best column
+        omc = 1.0 - c
+        i = 0
+        if R[1, 1] > R[i, i]:
+            i = 1
+        if R[2, 2] > R[i, i]:
+            i = 2
+        kk = math.sqrt(max((R[i, i] - c) / omc, 0.0))
+        k0 = kk if i == 0 else (R[0, i] + R[i, 0]) / (2.0 * omc * kk)
+        k1 = kk if i == 1 else (R[1, i] + R[i, 1]) / (2.0 * omc * kk)
+        k2 = kk if i == 2 else (R[2, i] + R[i, 2]) / (2.0 * omc * kk)
+        n = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
+        k0, k1, k2 = k0 / n, k1 / n, k2 / n
+        if k0 * vx + k1 * vy + k2 * vz < 0.0:  # the skew part carries the sign (2 sin(th) k)
+            k0, k1, k2 = -k0, -k1, -k2
+        s = 0.5 * (k0 * vx + k1 * vy + k2 * vz)
+        th = math.atan2(s, c)
+        out[0], out[1], out[2] = th * k0, th * k1, th * k2
+        return
+    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
+    out[0], out[1], out[2] = f * vx, f * vy, f * vz
+
+
+@njit(cache=True, nogil=True)
+def _exp_many(w, out):  # pragma: no cover - compiled
+    for i in range(w.shape[0]):
+        exp_so3_into(w[i, 0], w[i, 1], w[i, 2], out[i])
+
+
+@njit(cache=True, nogil=True)
+def _log_many(R, out):  # pragma: no cover - compiled
+    for i in range(R.shape[0]):
+        log_so3_into(R[i], out[i])
 
 
 def exp_so3(w) -> np.ndarray:
-    """Rotation matrix of a rotation vector (rad), or a stack (n, 3) -> (n, 3, 3) (Rodrigues)."""
+    """Rotation matrix of a rotation vector (rad), or a stack (n, 3) -> (n, 3, 3) (Rodrigues, :func:`exp_so3_into`)."""
     w = np.asarray(w, dtype=float)
-    if w.shape == (3,):  # the closed loop's case: plain floats are ~20x faster than array ops here
-        return _exp_one(float(w[0]), float(w[1]), float(w[2]))
-    single = w.ndim == 1
-    ws = w[None] if single else w
-    th = np.linalg.norm(ws, axis=1)
-    small = th < 1e-8
-    k = ws / np.where(small, 1.0, th)[:, None]
-    K = np.zeros((len(ws), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s = np.where(small, 0.0, np.sin(th))[:, None, None]
-    c = np.where(small, 0.0, 1.0 - np.cos(th))[:, None, None]
-    R = np.eye(3)[None] + s * K + c * (K @ K)
-    if np.any(small):  # first order: I + [w]x
-        W = np.zeros((int(small.sum()), 3, 3))
-        wsm = ws[small]
-        W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -wsm[:, 2], wsm[:, 1], -wsm[:, 0]
-        W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = wsm[:, 2], -wsm[:, 1], wsm[:, 0]
-        R[small] = np.eye(3)[None] + W
-    return R[0] if single else R
+    if w.shape == (3,):
+        out = np.empty((3, 3))
+        exp_so3_into(float(w[0]), float(w[1]), float(w[2]), out)
+        return out
+    if w.ndim != 2 or w.shape[1] != 3:
+        raise ValueError(f"rotation vectors must have shape (3,) or (n, 3), got {w.shape}")
+    out = np.empty((w.shape[0], 3, 3))
+    _exp_many(np.ascontiguousarray(w), out)
+    return out
 
 
 def log_so3(R) -> np.ndarray:
-    """Rotation vector (rad) of a rotation matrix, or a stack (n, 3, 3) -> (n, 3).
-
-    Closed form ``theta / (2 sin theta) * vee(R - R^T)`` (the closed loop
-    calls this every sample: about 5x faster than scipy's ``Rotation``, which
-    the tests use as the reference); angles within 1e-3 rad of pi, where the
-    closed form loses accuracy, go to scipy.
-    """
+    """Rotation vector (rad) of a rotation matrix, or a stack (n, 3, 3) -> (n, 3) (:func:`log_so3_into`)."""
     R = np.asarray(R, dtype=float)
     if R.shape == (3, 3):
-        vx, vy, vz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
-        c = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5))
-        th = math.acos(c)
-        if th > math.pi - 1e-3:
-            return Rotation.from_matrix(R).as_rotvec()
-        f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
-        return np.array([f * vx, f * vy, f * vz])
-    single = R.ndim == 2
-    Rs = R[None] if single else R
-    v = np.stack([Rs[:, 2, 1] - Rs[:, 1, 2], Rs[:, 0, 2] - Rs[:, 2, 0], Rs[:, 1, 0] - Rs[:, 0, 1]], axis=1)
-    c = np.clip((Rs[:, 0, 0] + Rs[:, 1, 1] + Rs[:, 2, 2] - 1.0) * 0.5, -1.0, 1.0)
-    th = np.arccos(c)
-    s = np.sin(th)
-    small = th < 1e-6
-    f = np.where(small, 0.5 + th * th / 12.0, th / (2.0 * np.where(small, 1.0, s)))
-    w = f[:, None] * v
-    near_pi = th > np.pi - 1e-3
-    if np.any(near_pi):
-        w[near_pi] = Rotation.from_matrix(Rs[near_pi]).as_rotvec()
-    return w[0] if single else w
+        out = np.empty(3)
+        log_so3_into(np.ascontiguousarray(R), out)
+        return out
+    if R.ndim != 3 or R.shape[1:] != (3, 3):
+        raise ValueError(f"rotation matrices must have shape (3, 3) or (n, 3, 3), got {R.shape}")
+    out = np.empty((R.shape[0], 3))
+    _log_many(np.ascontiguousarray(R), out)
+    return out
 
 
 def rotation_angle(R_a, R_b) -> np.ndarray:
@@ -180,4 +255,4 @@ class FrameChain:
         return np.asarray(T_w_st) @ inv(self.T_me_st)
 
 
-__all__ = ["FrameChain", "exp_so3", "inv", "is_rigid", "log_so3", "rotation_angle", "rotation_error", "rpy", "transform"]
+__all__ = ["FrameChain", "exp_so3", "exp_so3_into", "inv", "is_rigid", "log_so3", "log_so3_into", "rotation_angle", "rotation_error", "rpy", "transform"]

@@ -9,18 +9,82 @@ A frame that is not finite (a NaN or inf in its position or orientation) is
 never delivered: it counts as dropped (``dropped``, and ``non_finite``), so
 it never reaches the estimator or the controller.  Chosen frames can be
 corrupted on purpose with :meth:`LaserSensor.set_frame_faults` (fault
-injection; the compiled closed loop takes the same faults).
+injection; the closed loop takes the same faults).
+
+One implementation of a frame: :func:`laser_frame`, a compiled kernel on
+plain arrays, is what :meth:`LaserSensor.acquire` calls and what the closed
+loop (:mod:`dualarm.sim.loop`) calls.  Around it the class keeps what is
+Python's business: the seeded generator (its draws, in order, are the same
+numbers the loop takes from :meth:`LaserSensor.draws`) and the delivery
+queue.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from dualarm.coordination.frames import exp_so3
+from dualarm._jitcache import drop_stale
+from dualarm.coordination.frames import exp_so3_into
 from dualarm.errors import ConfigError
+
+#: slots of a sensor's count array (int64): acquisitions, dropped (random and
+#: non-finite), out of range, non-finite (of dropped)
+ACQUIRED, DROPPED, OUT_OF_RANGE, NON_FINITE = 0, 1, 2, 3
+N_COUNTS = 4
+
+
+@njit(cache=True, nogil=True)
+def laser_frame(Ts, p_w, R_w, with_rotation, max_range_m, rot_std_rad, noise, rot_noise, drop, fault, counts,
+                pos_out, rot_out, R_tmp):  # pragma: no cover - compiled
+    """One acquisition: the target at ``p_w`` (orientation ``R_w``) seen from the sensor pose ``Ts`` (4x4), world, m.
+
+    ``noise`` (3,) m and ``rot_noise`` (3,) rad are this acquisition's
+    draws, ``drop`` its dropout, ``fault`` (3,) m an offset added after the
+    noise (fault injection).  Writes the measured position in the sensor
+    frame to ``pos_out`` and, with ``with_rotation``, the relative
+    orientation to ``rot_out`` (``R_tmp``: 3x3 scratch); counts into
+    ``counts`` (see ACQUIRED ...).  Returns True when the frame is
+    delivered: in range, not dropped, finite (a NaN or inf drops it).
+    """
+    counts[ACQUIRED] += 1
+    v0, v1, v2 = p_w[0] - Ts[0, 3], p_w[1] - Ts[1, 3], p_w[2] - Ts[2, 3]
+    r0 = Ts[0, 0] * v0 + Ts[1, 0] * v1 + Ts[2, 0] * v2
+    r1 = Ts[0, 1] * v0 + Ts[1, 1] * v1 + Ts[2, 1] * v2
+    r2 = Ts[0, 2] * v0 + Ts[1, 2] * v1 + Ts[2, 2] * v2
+    if math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) > max_range_m:
+        counts[OUT_OF_RANGE] += 1
+        return False
+    if drop:
+        counts[DROPPED] += 1
+        return False
+    pos_out[0] = r0 + noise[0] + fault[0]
+    pos_out[1] = r1 + noise[1] + fault[1]
+    pos_out[2] = r2 + noise[2] + fault[2]
+    ok = math.isfinite(pos_out[0]) and math.isfinite(pos_out[1]) and math.isfinite(pos_out[2])
+    if with_rotation:
+        # R_rel = R_s^T R_target, then the orientation noise on the left
+        for i in range(3):
+            for j in range(3):
+                rot_out[i, j] = Ts[0, i] * R_w[0, j] + Ts[1, i] * R_w[1, j] + Ts[2, i] * R_w[2, j]
+        if rot_std_rad > 0.0:
+            exp_so3_into(rot_noise[0], rot_noise[1], rot_noise[2], R_tmp)
+            for j in range(3):  # rot_out = R_tmp @ rot_out, column by column (in place)
+                a0, a1, a2 = rot_out[0, j], rot_out[1, j], rot_out[2, j]
+                for i in range(3):
+                    rot_out[i, j] = R_tmp[i, 0] * a0 + R_tmp[i, 1] * a1 + R_tmp[i, 2] * a2
+        for i in range(3):
+            for j in range(3):
+                ok = ok and math.isfinite(rot_out[i, j])
+    if not ok:  # never delivered
+        counts[NON_FINITE] += 1
+        counts[DROPPED] += 1
+        return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -93,12 +157,32 @@ class LaserSensor:
         """Back to the first acquisition: the generator re-seeded, queue and counts cleared (the frame faults stay)."""
         self._rng = np.random.default_rng(self.seed)
         self._queue: deque[tuple[int, Measurement]] = deque()
-        self.acquired = 0
-        #: acquisitions that delivered nothing: random dropouts and non-finite frames
-        self.dropped = 0
-        self.out_of_range = 0
-        #: of ``dropped``: frames with a NaN or inf
-        self.non_finite = 0
+        self._counts = np.zeros(N_COUNTS, dtype=np.int64)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """The count array itself (int64: ACQUIRED, DROPPED, OUT_OF_RANGE, NON_FINITE), as :func:`laser_frame` updates it."""
+        return self._counts
+
+    @property
+    def acquired(self) -> int:
+        """Acquisitions so far."""
+        return int(self._counts[ACQUIRED])
+
+    @property
+    def dropped(self) -> int:
+        """Acquisitions that delivered nothing: random dropouts and non-finite frames."""
+        return int(self._counts[DROPPED])
+
+    @property
+    def out_of_range(self) -> int:
+        """Acquisitions that did not see the target (farther than ``max_range_m``)."""
+        return int(self._counts[OUT_OF_RANGE])
+
+    @property
+    def non_finite(self) -> int:
+        """Of :attr:`dropped`: frames with a NaN or inf."""
+        return int(self._counts[NON_FINITE])
 
     def set_frame_faults(self, faults) -> None:
         """Corrupt chosen frames, for fault injection: ``{k: (dx, dy, dz)}`` in m.
@@ -120,7 +204,7 @@ class LaserSensor:
         self._faults = out
 
     def frame_fault_offsets(self, n: int) -> np.ndarray:
-        """The frame faults as an (n, 3) array of offsets (m) by sample, zeros where none (for the compiled loop)."""
+        """The frame faults as an (n, 3) array of offsets (m) by sample, zeros where none (for the closed loop)."""
         off = np.zeros((n, 3))
         for k, v in self._faults.items():
             if k < n:
@@ -145,7 +229,7 @@ class LaserSensor:
         Returns position noise (n, 3) m, orientation noise (n, 3) rad and
         dropouts (n,) bool; for a sensor without noise or dropouts, zeros
         and False without touching the generator (its draws would not
-        matter).  The compiled closed loop takes its randomness from here.
+        matter).  The closed loop takes its randomness from here.
         """
         cfg = self.config
         if cfg.noise_std_m == 0 and cfg.orientation_noise_std_rad == 0 and cfg.dropout_probability == 0:
@@ -163,31 +247,19 @@ class LaserSensor:
         """
         if k % self.every:
             return
-        T = np.asarray(T_w_sensor)
-        rel = T[:3, :3].T @ (np.asarray(p_w_target) - T[:3, 3])
-        self.acquired += 1
         cfg = self.config
         noise, rot_noise, drop = self._draw()
-        if np.linalg.norm(rel) > cfg.max_range_m:
-            self.out_of_range += 1
-            return
-        if drop:
-            self.dropped += 1
-            return
-        R_rel = None
-        if R_w_target is not None:
-            R_rel = T[:3, :3].T @ np.asarray(R_w_target)
-            if cfg.orientation_noise_std_rad > 0:
-                R_rel = exp_so3(rot_noise) @ R_rel
-        pos = rel + noise
+        with_rot = R_w_target is not None
+        R_w = np.ascontiguousarray(R_w_target, dtype=float) if with_rot else np.eye(3)
         fault = self._faults.get(k)
-        if fault is not None:
-            pos = pos + fault
-        if not (np.isfinite(pos).all() and (R_rel is None or np.isfinite(R_rel).all())):
-            self.non_finite += 1
-            self.dropped += 1
-            return
-        self._queue.append((k + self.latency_samples, Measurement(k, pos, R_rel)))
+        pos, rot = np.empty(3), np.empty((3, 3))
+        ok = laser_frame(
+            np.ascontiguousarray(T_w_sensor, dtype=float), np.ascontiguousarray(p_w_target, dtype=float), R_w, with_rot,
+            float(cfg.max_range_m), float(cfg.orientation_noise_std_rad), noise, rot_noise, bool(drop),
+            np.zeros(3) if fault is None else fault, self._counts, pos, rot, np.empty((3, 3)),
+        )
+        if ok:
+            self._queue.append((k + self.latency_samples, Measurement(k, pos, rot if with_rot else None)))
 
     def poll(self, k: int) -> Measurement | None:
         """The newest measurement delivered by sample ``k`` (older ones are discarded), or None."""
@@ -198,4 +270,7 @@ class LaserSensor:
         return newest
 
 
-__all__ = ["LaserSensor", "Measurement", "SensorConfig"]
+__all__ = ["LaserSensor", "Measurement", "SensorConfig", "laser_frame"]
+
+# the kernels above call frames' kernels: a change there must recompile them
+drop_stale(laser_frame, __file__, ["coordination/frames.py"])

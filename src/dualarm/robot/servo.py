@@ -5,6 +5,10 @@ held over a sample (zero-order hold).  The discretisation is exact (matrix
 exponential).  Joint velocity and acceleration limits are applied on top:
 when the exact step would exceed them, the sample's acceleration is clipped
 and the joint integrates with the clipped value (trapezoidal position update).
+
+One implementation: :func:`servo_step`, a compiled kernel on plain arrays,
+is what :class:`JointServo` calls and what the closed loop
+(:mod:`dualarm.sim.loop`) calls for both arms.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm
 
 from dualarm.errors import ConfigError
@@ -40,8 +45,34 @@ def _discretisation(wn_rad_s: float, zeta: float, period_s: float) -> tuple[np.n
     return E[:2, :2], E[:2, 2]
 
 
+@njit(cache=True, nogil=True)
+def servo_step(q, qd, u, phi, gam, vmax, amax, T, limited):  # pragma: no cover - compiled
+    """One period of every joint, in place on ``q`` (rad) and ``qd`` (rad/s), command ``u`` (rad).
+
+    ``phi`` (n, 2, 2) and ``gam`` (n, 2) from :func:`servo_discretisation`,
+    limits ``vmax`` (rad/s) and ``amax`` (rad/s^2) per joint, period ``T``
+    (s); ``limited`` (n,) bool receives which joints hit a limit.  The
+    limits act joint by joint (a limited joint takes the clipped
+    acceleration, the others the exact step), so one pass without
+    temporaries does it.
+    """
+    for i in range(q.shape[0]):
+        qn = phi[i, 0, 0] * q[i] + phi[i, 0, 1] * qd[i] + gam[i, 0] * u[i]
+        vn = phi[i, 1, 0] * q[i] + phi[i, 1, 1] * qd[i] + gam[i, 1] * u[i]
+        acc = (vn - qd[i]) / T
+        lim = abs(acc) > amax[i] or abs(vn) > vmax[i]
+        if lim:
+            a = min(max(acc, -amax[i]), amax[i])
+            v = min(max(qd[i] + a * T, -vmax[i]), vmax[i])
+            qn = q[i] + 0.5 * (qd[i] + v) * T
+            vn = v
+        limited[i] = lim
+        q[i] = qn
+        qd[i] = vn
+
+
 class JointServo:
-    """Position servos of an n-joint arm.
+    """Position servos of an n-joint arm (a face over :func:`servo_step` that owns the joint state).
 
     Parameters
     ----------
@@ -51,6 +82,9 @@ class JointServo:
     period_s: control period (s).
     max_velocity_rad_s, max_acceleration_rad_s2: limits (scalar or per joint;
         ``inf`` disables).
+
+    ``q`` (rad), ``qd`` (rad/s) and ``limited`` (which joints hit a limit in
+    the last step) are copies of the state.
     """
 
     def __init__(
@@ -80,35 +114,39 @@ class JointServo:
         self.max_velocity = vmax
         self.max_acceleration = amax
         phis, gams = zip(*(servo_discretisation(2 * np.pi * f, zz, period_s) for f, zz in zip(fn, z)))
-        self._phi = np.array(phis)  # (n, 2, 2)
-        self._gam = np.array(gams)  # (n, 2)
-        self.q = np.zeros(n)
-        self.qd = np.zeros(n)
-        self.limited = np.zeros(n, dtype=bool)
+        #: the kernel's constants: Phi (n, 2, 2) and Gamma (n, 2)
+        self.phi = np.ascontiguousarray(phis, dtype=float)
+        self.gamma = np.ascontiguousarray(gams, dtype=float)
+        self._q = np.zeros(n)
+        self._qd = np.zeros(n)
+        self._limited = np.zeros(n, dtype=bool)
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint angles (rad), a copy."""
+        return self._q.copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        """Joint velocities (rad/s), a copy."""
+        return self._qd.copy()
+
+    @property
+    def limited(self) -> np.ndarray:
+        """Which joints hit the velocity or acceleration limit in the last step (bool, a copy)."""
+        return self._limited.copy()
 
     def reset(self, q, qd=None) -> None:
         """Put the joints at rest (or at velocity ``qd``) at ``q`` (rad)."""
-        self.q = np.array(q, dtype=float).reshape(self.n)
-        self.qd = np.zeros(self.n) if qd is None else np.array(qd, dtype=float).reshape(self.n)
+        self._q = np.array(q, dtype=float).reshape(self.n)
+        self._qd = np.zeros(self.n) if qd is None else np.array(qd, dtype=float).reshape(self.n)
+        self._limited = np.zeros(self.n, dtype=bool)
 
     def step(self, q_cmd) -> np.ndarray:
         """Advance one period with command ``q_cmd`` (rad); returns the new joint angles."""
-        u = np.asarray(q_cmd, dtype=float)
-        q, qd, ph, g = self.q, self.qd, self._phi, self._gam
-        q_new = ph[:, 0, 0] * q + ph[:, 0, 1] * qd + g[:, 0] * u
-        qd_new = ph[:, 1, 0] * q + ph[:, 1, 1] * qd + g[:, 1] * u
-        T = self.period_s
-        acc = (qd_new - qd) / T
-        lim = (np.abs(acc) > self.max_acceleration) | (np.abs(qd_new) > self.max_velocity)
-        self.limited = lim
-        if np.any(lim):
-            a = np.clip(acc, -self.max_acceleration, self.max_acceleration)
-            v = np.clip(qd + a * T, -self.max_velocity, self.max_velocity)
-            p = q + 0.5 * (qd + v) * T
-            q_new = np.where(lim, p, q_new)
-            qd_new = np.where(lim, v, qd_new)
-        self.q, self.qd = q_new, qd_new
-        return q_new.copy()
+        u = np.ascontiguousarray(q_cmd, dtype=float).reshape(self.n)
+        servo_step(self._q, self._qd, u, self.phi, self.gamma, self.max_velocity, self.max_acceleration, self.period_s, self._limited)
+        return self._q.copy()
 
 
-__all__ = ["JointServo", "servo_discretisation"]
+__all__ = ["JointServo", "servo_discretisation", "servo_step"]

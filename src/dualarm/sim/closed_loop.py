@@ -15,13 +15,16 @@ Order of one sample k (period T):
 
 For ``position`` outputs the torch orientation is commanded open loop: the
 desired orientation of the next sample, straight to IK.
+
+The loop's body is written once, in :mod:`dualarm.sim.loop`; this module
+builds the controllers, picks the runner (fused or stepwise) and turns the
+recorded arrays into a :class:`~dualarm.sim.result.ControllerRun`.
 """
 
 from __future__ import annotations
 
 import math
 import threading
-import time
 from contextlib import contextmanager
 from functools import lru_cache
 
@@ -29,10 +32,12 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from dualarm.control import DMC, PID, QDMC, tune_pid
+from dualarm.control._kernels import HEADER, time_major
 from dualarm.coordination.estimator import MasterEndEstimator
-from dualarm.coordination.frames import exp_so3, log_so3, rotation_angle
+from dualarm.coordination.frames import rotation_angle
 from dualarm.coordination.sensor import LaserSensor
-from dualarm.errors import ConfigError, UnreachableTarget
+from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
+from dualarm.sim import loop
 from dualarm.sim.cell import Cell, build_cell
 from dualarm.sim.identify import identify_step_response
 from dualarm.sim.result import ControllerRun, SimResult
@@ -119,214 +124,164 @@ def joint_move_matrix(cell: Cell, q, ny: int) -> np.ndarray:
     return np.linalg.solve(J, B)
 
 
-#: closed-loop engines: "auto" compiles when the controller allows it (see dualarm.sim._fast_loop)
-ENGINES = ("auto", "compiled", "python")
+#: closed-loop engines: "auto" fuses when the controller allows it; "compiled" and
+#: "python" are the former names of "fused" and "stepwise", still accepted
+ENGINES = ("auto", "fused", "stepwise", "compiled", "python")
+_ALIASES = {"compiled": "fused", "python": "stepwise"}
 
 
-def _check_engine(engine: str) -> None:
+def _check_engine(engine: str) -> str:
     if engine not in ENGINES:
         raise ConfigError(f"must be one of {', '.join(ENGINES)}, got {engine!r}", "engine")
+    return _ALIASES.get(engine, engine)
 
 
-def _engine(engine: str, controller, cell: Cell) -> str:
-    _check_engine(engine)
-    if engine == "python":
-        return "python"
-    if not (cell.slave.fast and cell.master.fast):  # pragma: no cover - a toolbox without its C++ extension
-        # the compiled kinematics replicate the toolbox's C++ routines, not its Python IK
-        if engine == "compiled":
-            raise ConfigError("the compiled loop needs the Robotics Toolbox's compiled kinematics", "engine")
-        return "python"
-    try:
-        from dualarm.sim import _fast_loop
-    except ImportError:  # pragma: no cover - numba is pinned; the Python loop is the safety net
-        _fast_loop = None
-    ok = _fast_loop is not None and _fast_loop.supports(controller)
-    if engine == "compiled" and not ok:
+def fusable(controller) -> bool:
+    """True if the fused runner can run this controller inside its compiled loop: DMC on its compiled workspace, or PID."""
+    if type(controller) is DMC:
+        return controller._ws is not None
+    return type(controller) is PID
+
+
+def _engine(engine: str, controller) -> str:
+    use = _check_engine(engine)
+    if use == "stepwise":
+        return use
+    if fusable(controller):
+        return "fused"
+    if use == "fused":
         raise ConfigError(
-            f"the compiled loop runs DMC on its compiled backend and PID, not {type(controller).__name__}"
-            + (" with backend='numpy'" if isinstance(controller, DMC) else ""),
+            f"the fused loop runs DMC on its compiled backend and PID, not {type(controller).__name__}"
+            + (" with backend='numpy'" if type(controller) is DMC else "") + "; use engine 'auto' or 'stepwise'",
             "engine",
         )
-    return "compiled" if ok else "python"
+    return "stepwise"
 
 
 def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "position", engine: str = "auto") -> ControllerRun:
-    """Run one closed loop over the scenario's samples with ``controller``.
+    """Run one closed loop over the scenario's samples with ``controller`` (see :mod:`dualarm.sim.loop`).
 
-    ``engine``: "python" runs the loop below, sample by sample in Python (the
-    reference); "compiled" runs the same arithmetic in one numba function
-    (:mod:`dualarm.sim._fast_loop`, DMC and PID; the tests hold the two
-    equal to 1e-9); "auto" (default) compiles whenever the controller allows.
+    ``engine``: "fused" runs every sample in one compiled call (DMC on its
+    compiled backend, PID); "stepwise" calls the same compiled stages from
+    a Python loop, sample by sample, with ``controller.step`` in between
+    (any controller: QDMC, yours); "auto" (default) fuses whenever the
+    controller allows.  "compiled" and "python" are accepted as the former
+    names of "fused" and "stepwise".  Both runners run the same kernels: the
+    results agree bit for bit.
+
+    ``controller`` follows :class:`~dualarm.control.protocol.Controller`;
+    it is reset here with y0 = u0 = the slave's output at home.  A NaN or
+    inf in its input raises :class:`~dualarm.errors.MeasurementError` before
+    it is called; an unreachable command ends the run early (the returned
+    run's ``failure`` says where and why).
     """
-    use = _engine(engine, controller, cell)
+    use = _engine(engine, controller)
     K, T = cell.samples, cell.period_s
     P = cell.scenario.dmc.P
     pose = outputs == "pose"
     ny = 6 if pose else 3
-    slave = cell.slave_plant()
-    master = cell.master_plant()
-    slave.reset(cell.q_slave_home)
-    master.reset(cell.q_master_plan[0])
-    q_ff = cell.master_feedforward()
     sensor = LaserSensor(cell.sensor, T, seed=seed)
     sn = cell.scenario.sensor
     estimator = MasterEndEstimator(sn.compensate_latency, sn.deviation_filter_hz or None, T, sn.deviation_filter_order)
-    horizon_s = np.arange(1, P + 1) * T
-    mount = np.asarray(cell.sensor.mount)
-    T_me_st_path = cell.T_me_st_path
-    dist = cell.disturbance_w
-    R_task = cell.T_w_task[:3, :3]
-    R0 = cell.R_home
-    to_task = cell.world_to_task
-    p_me_plan = cell.master_plan[:, :3, 3]
-    R_me_plan = cell.master_plan[:, :3, :3]
-    R_st_plan = cell.R_slave_tool
-    off_plan = cell.offset_plan
-    uses_G = isinstance(controller, QDMC) and controller._G is not None
-
+    try:
+        pl, st, rc = loop.prepare(cell, outputs, sensor, estimator)
+    except NotImplementedError as exc:  # an arm the compiled kinematics do not handle
+        raise ConfigError(str(exc), "robot") from None
+    y0 = loop.output_now(pl, st)
+    controller.reset(y0, y0)
+    if hasattr(controller, "prediction"):
+        rc.predicted[0] = y0
+    n_snap = (K - 1) // SNAPSHOT_EVERY + 1
+    on_ws = type(controller) is DMC and controller._ws is not None  # predictions read from the workspace
+    ws_off = loop.dmc_offsets(controller, P) if on_ws else np.zeros(8, dtype=np.int64)
+    snap_free = np.zeros((n_snap, P * ny) if on_ws else (1, 1))
+    snap_err = np.zeros_like(snap_free)
+    snapshots: dict[int, np.ndarray] = {}
+    if use == "fused":
+        # a controller that does not fit the scenario: the error its own step() would raise, before the run
+        if type(controller) is DMC and (controller.P != P or controller.ny != ny):
+            raise ConfigError(f"must have shape ({controller.P}, {controller.ny}), got ({P}, {ny})", "reference")
+        if type(controller) is PID and controller.ny != ny:
+            raise ConfigError(f"must have {controller.ny} elements, got {ny}", "y_measured")
+        if type(controller) is DMC:
+            kind, ws, pid_f, pid_st = loop.DMC_KIND, controller._ws, np.zeros(1), np.zeros(1)
+        else:
+            kind, ws, pid_f, pid_st = loop.PID_KIND, np.zeros(HEADER), controller._f, controller.state
+        status = loop.run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, SNAPSHOT_EVERY)
+        controller.k += int(st.steps[0])  # the kernels changed the controller's own arrays; its step count too
+    else:
+        hook = None
+        if isinstance(controller, QDMC) and controller._G is not None:
+            def hook(q):  # the joint-speed limit's move matrix at the slave's posture
+                controller.update_move_matrix(joint_move_matrix(cell, q, ny))
+        status = loop.run_stepwise(pl, st, rc, controller, hook, (controller._ws, ws_off, snap_free, snap_err) if on_ws else None,
+                                   snapshots, SNAPSHOT_EVERY, name)
+    steps = int(st.steps[0])
+    if on_ws:
+        for i in range(n_snap):
+            if i * SNAPSHOT_EVERY < steps:
+                err, free = time_major(snap_err[i], P, ny), time_major(snap_free[i], P, ny)
+                snapshots[i * SNAPSHOT_EVERY] = (free + controller.A @ (controller.K @ err)).reshape(P, ny)[:, :3].copy()
+    fail = st.fail
+    if status == loop.BAD_MEASUREMENT:  # refused before the controller saw it, in the controllers' own words
+        arg = "y_measured" if fail[1] == 0.0 else "reference"
+        where = f"[{int(fail[2])}]" if fail[1] == 0.0 else f"[{int(fail[2])}, {int(fail[3])}]"
+        raise MeasurementError(f"{arg}{where} is {float(fail[4])!r}", arg)
+    if status == loop.BAD_SHAPE:  # pragma: no cover - the shapes are checked before the run
+        raise ConfigError(f"must have shape ({controller.P}, {controller.ny}), got ({P}, {ny})", "reference")
     n = K + 1
     n_ok = n  # rows recorded: all, or up to the sample whose command could not be reached
-    failure: UnreachableTarget | None = None
-    reference = np.empty((n, 3))
-    actual = np.empty((n, 3))
-    predicted = np.full((n, ny), np.nan)
-    command = np.empty((n, ny))
-    master_actual = np.empty((n, 3))
-    deviation = np.empty((n, 3))
-    R_actual = np.empty((n, 3, 3))  # torch orientation, and its desired one, for the orientation error
-    R_desired = np.empty((n, 3, 3))
-    q_m = np.empty((n, 6))
-    q_s = np.empty((n, 6))
-    q_s_cmd = np.empty((n, 6))
-    step_time = np.empty(K)
-    snapshots: dict[int, np.ndarray] = {}
-    sensor_pose_hist = np.empty((n, 4, 4))
-
-    def measured(T_st):
-        p = to_task(T_st[:3, 3])
-        if not pose:
-            return p
-        return np.concatenate([p, R_task.T @ log_so3(T_st[:3, :3] @ R0.T)])
-
-    y0 = measured(slave.tool_pose())
-    controller.reset(y0, y0)
-    has_pred = hasattr(controller, "prediction")
-    if has_pred:
-        predicted[0] = y0
-
-    if use == "compiled":
-        from dualarm.sim._fast_loop import run_compiled
-
-        arrays = {
-            "reference": reference, "actual": actual, "predicted": predicted, "command": command,
-            "master_actual": master_actual, "deviation": deviation, "R_actual": R_actual, "R_desired": R_desired,
-            "q_m": q_m, "q_s": q_s, "q_s_cmd": q_s_cmd, "step_time": step_time, "snap_every": SNAPSHOT_EVERY,
-        }
-        est = (sn.compensate_latency, sn.deviation_filter_hz or None, sn.deviation_filter_order)
-        try:
-            sensor_stats = run_compiled(cell, controller, outputs, sensor, est, arrays)
-        except UnreachableTarget as exc:
-            failure = exc
-            n_ok = int(exc.sample) if exc.sample is not None else 1
-            sensor_stats = dict(arrays.get("sensor_stats", {}))
-        snapshots = arrays.get("snapshots", {})
-    for k in range(n if use == "python" else 0):
-        T_st = slave.tool_pose()
-        T_me = master.tool_pose()
-        T_me[:3, 3] += dist[k]  # what the plan does not know (vibration, drift)
-        y = measured(T_st)
-        actual[k] = y[:3]
-        q_s[k] = slave.q
-        q_m[k] = master.q
-        T_des = T_me @ T_me_st_path[k]
-        reference[k] = to_task(T_des[:3, 3])
-        R_actual[k] = T_st[:3, :3]
-        R_desired[k] = T_des[:3, :3]
-        master_actual[k] = to_task(T_me[:3, 3])
-        T_sensor = T_st @ mount
-        sensor_pose_hist[k] = T_sensor
-        sensor.acquire(k, T_sensor, T_me[:3, 3], T_me[:3, :3])
-        meas = sensor.poll(k)
-        dev_w = estimator.update(k, meas, sensor_pose_hist.__getitem__, p_me_plan.__getitem__, R_me_plan.__getitem__)
-        dev_R = estimator.deviation_R
-        deviation[k] = R_task.T @ dev_w
-        if k == K:
-            command[k] = command[k - 1]
-            q_s_cmd[k] = q_s_cmd[k - 1]
-            break
-        sl = slice(k + 1, k + 1 + P)
-        # desired torch over the horizon: (deviation applied to the master plan) @ T_me_st
-        p_ref_w = p_me_plan[sl] + estimator.deviation_at(horizon_s) + off_plan[sl] @ dev_R.T
-        ref = to_task(p_ref_w)
-        if pose:
-            R_ref = dev_R @ R_st_plan[sl] @ R0.T
-            ref = np.hstack([ref, log_so3(R_ref) @ R_task])
-        if uses_G:
-            controller.update_move_matrix(joint_move_matrix(cell, slave.q, ny))
-        t0 = time.perf_counter_ns()
-        u = controller.step(y, ref)
-        step_time[k] = (time.perf_counter_ns() - t0) * 1e-9
-        command[k] = u
-        if has_pred:
-            predicted[k + 1] = controller.next_prediction
-            if k % SNAPSHOT_EVERY == 0:
-                snapshots[k] = controller.prediction[:, :3].copy()
-        T_cmd = np.eye(4)
-        # position outputs: the desired orientation of the next sample, open loop
-        T_cmd[:3, :3] = exp_so3(R_task @ u[3:]) @ R0 if pose else dev_R @ R_st_plan[k + 1]
-        T_cmd[:3, 3] = cell.task_to_world(u[:3])
-        try:
-            q_s_cmd[k] = slave.solve(T_cmd, sample=k + 1, period_s=T)
-        except UnreachableTarget as exc:
-            failure, n_ok = exc, k + 1
-            break
-        slave.command_joints(q_s_cmd[k])
-        master.command_joints(q_ff[k])
-
-    if use == "python":
-        sensor_stats = {
-            "acquired": sensor.acquired,
-            "dropped": sensor.dropped,
-            "non_finite": sensor.non_finite,  # of dropped: frames with a NaN or inf, never delivered
-            "out_of_range": sensor.out_of_range,
-            "estimator_updates": estimator.updates,
-        }
+    failed = None
+    if status == loop.IK_FAILED:
+        k = int(fail[0])
+        exc = UnreachableTarget(
+            f"{cell.slave.name}: no IK solution within joint limits for target position "
+            f"{np.round(fail[2:5], 4).tolist()} m (residual {fail[1]:.2e}) at sample {k} (t={k * T:.3f} s)",
+            k,
+            k * T,
+        )
+        # keep what was recorded up to the failed command: rows 0..k-1; the joint command of
+        # the last row is the one IK could not find
+        n_ok = k
+        rc.q_s_cmd[n_ok - 1] = rc.q_s_cmd[n_ok - 2] if n_ok > 1 else rc.q_s[0]
+        failed = failure_report(exc, name, rc.command[:n_ok], cell)
+        snapshots = {j: v for j, v in snapshots.items() if j < n_ok}
+    sensor_stats = {
+        "acquired": sensor.acquired,
+        "dropped": sensor.dropped,
+        "non_finite": sensor.non_finite,  # of dropped: frames with a NaN or inf, never delivered
+        "out_of_range": sensor.out_of_range,
+        "estimator_updates": estimator.updates,
+    }
     extra = {}
     if isinstance(controller, QDMC):
         extra = {"qp_solves": controller.solves, "qp_fallbacks": controller.fallbacks}
-    failed = None
-    if failure is not None:
-        # keep what was recorded up to the failed command: rows 0..k (k = n_ok - 1);
-        # the joint command of row k is the one IK could not find
-        q_s_cmd[n_ok - 1] = q_s_cmd[n_ok - 2] if n_ok > 1 else q_s[0]
-        failed = failure_report(failure, name, command[:n_ok], cell)
-        snapshots = {k: v for k, v in snapshots.items() if k < n_ok}
     m = n_ok
+    to_task = cell.world_to_task
     return ControllerRun(
         controller=name,
         t_s=np.arange(m) * T,
-        reference=reference[:m],
+        reference=rc.reference[:m],
         planned_reference=cell.ref_task[:m].copy(),
-        actual=actual[:m],
-        predicted=predicted[:m, :3].copy(),
-        command=command[:m, :3].copy(),
-        master_actual=master_actual[:m],
-        master_planned=to_task(p_me_plan[:m]),
-        deviation_estimate=deviation[:m],
-        q_master=q_m[:m],
-        q_slave=q_s[:m],
-        step_time_s=step_time[: min(m, K)],
+        actual=rc.actual[:m],
+        predicted=rc.predicted[:m, :3].copy(),
+        command=rc.command[:m, :3].copy(),
+        master_actual=rc.master_actual[:m],
+        master_planned=to_task(cell.master_plan[:m, :3, 3]),
+        deviation_estimate=rc.deviation[:m],
+        q_master=rc.q_m[:m],
+        q_slave=rc.q_s[:m],
+        step_time_s=rc.step_time[: min(m, K)],
         prediction_snapshots=snapshots,
         sensor_stats=sensor_stats,
         outputs=outputs,
-        orientation_error_rad=rotation_angle(R_actual[:m], R_desired[:m]),
-        command_full=command[:m],
-        q_slave_command=q_s_cmd[:m],
+        orientation_error_rad=rotation_angle(rc.R_actual[:m], rc.R_desired[:m]),
+        command_full=rc.command[:m],
+        q_slave_command=rc.q_s_cmd[:m],
         controller_stats=extra,
         failure=failed,
-        R_actual=R_actual[:m],
-        R_desired=R_desired[:m],
+        R_actual=rc.R_actual[:m],
+        R_desired=rc.R_desired[:m],
     )
 
 
@@ -363,16 +318,103 @@ def failure_report(exc: UnreachableTarget, name: str, command: np.ndarray, cell:
     }
 
 
-def simulate(scenario, controllers: list[str] | None = None, engine: str = "auto") -> SimResult:
+def simulate(scenario, controllers: list | None = None, engine: str = "auto") -> SimResult:
     """Run the scenario: identify the slave's step response, then one closed loop per controller.
 
-    ``controllers`` overrides ``scenario.run.controllers`` (names: dmc, qdmc,
-    pid, each optionally ``:position`` or ``:pose``); ``engine`` picks the
-    closed loop's implementation (see :func:`run_loop`).  Returns a
-    :class:`SimResult` whose ``metrics`` is the dict written to metrics.json.
+    ``controllers`` overrides ``scenario.run.controllers``: names (dmc,
+    qdmc, pid, each optionally ``:position`` or ``:pose``) and/or your own
+    controller objects (see :class:`~dualarm.control.protocol.Controller`:
+    ``reset(y0, u0)``, ``step(y_measured, reference) -> u``, optionally
+    ``name``, ``outputs`` and ``setup(step_response, period_s, horizon)``),
+    each scored like the built-in ones.  ``engine`` picks the runner (see
+    :func:`run_loop`).  Returns a :class:`SimResult` whose ``metrics`` is
+    the dict written to metrics.json.
     """
     with single_thread_blas():
         return _simulate(scenario, controllers, engine)
+
+
+def _entries(items: list, scenario) -> list[tuple[str, object, str]]:
+    """(name, controller object or None for a built-in, outputs) per entry; names unique."""
+    out: list[tuple[str, object, str]] = []
+    names = [it for it in items if isinstance(it, str)]
+    if len(set(names)) != len(names):
+        raise ConfigError("controllers must not repeat", "controller")
+    taken = set(names)
+    for it in items:
+        if isinstance(it, str):
+            out.append((it, None, controller_outputs(it, scenario)))
+            continue
+        if not (callable(getattr(it, "reset", None)) and callable(getattr(it, "step", None))):
+            raise ConfigError(
+                f"{type(it).__name__} is neither a controller name nor an object with reset(y0, u0) and step(y_measured, reference)",
+                "controller",
+            )
+        base = getattr(it, "name", None) or "custom"
+        if not isinstance(base, str):
+            raise ConfigError(f"a controller's name must be a string, got {base!r}", "controller")
+        outputs = getattr(it, "outputs", None) or "position"
+        if outputs not in ("position", "pose"):
+            raise ConfigError(f"{base}: outputs must be 'position' or 'pose', got {outputs!r}", "controller")
+        name, i = base, 2
+        while name in taken:
+            name, i = f"{base}-{i}", i + 1
+        taken.add(name)
+        out.append((name, it, outputs))
+    return out
+
+
+def _simulate(scenario, controllers, engine) -> SimResult:
+    from dualarm.report.metrics import compute_metrics
+
+    entries = _entries(list(controllers) if controllers is not None else list(scenario.run.controllers), scenario)
+    if _check_engine(engine) == "fused":  # before any work: what the fused loop cannot run
+        bad = [nm for nm, obj, _ in entries if (obj is None and parse_controller(nm)[0] == "qdmc") or (obj is not None and not fusable(obj))]
+        if bad:
+            raise ConfigError(f"the fused loop runs DMC and PID, not {', '.join(bad)}; use engine 'auto' or 'stepwise'", "engine")
+    cell = build_cell(scenario)
+    d = scenario.dmc
+    models: dict[str, np.ndarray] = {}
+    for o in sorted({outputs for _, _, outputs in entries}):
+        models[o] = identify_step_response(
+            cell.slave_plant(),
+            cell.q_slave_home,
+            d.model_length,
+            d.identification_step_mm * 1e-3,
+            cell.T_w_task[:3, :3],
+            outputs=o,
+            step_rad=math.radians(d.identification_step_deg),
+        )
+    runs = {}
+    for nm, obj, outputs in entries:
+        a = models[outputs]
+        if obj is None:
+            ctrl = make_controller(nm, cell, a)
+        else:
+            ctrl = obj
+            if callable(getattr(obj, "setup", None)):
+                obj.setup(a.copy(), cell.period_s, d.P)
+        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed, outputs, engine=engine)
+    result = SimResult(
+        scenario=scenario,
+        runs=runs,
+        metrics={},
+        step_response=models[entries[0][2]],
+        unit_m=cell.unit_m,
+        period_s=cell.period_s,
+        cell=cell,
+        step_responses=models,
+        transient_s=cell.transient_s,
+    )
+    result.metrics = compute_metrics(result)
+    failures = [r.failure for r in runs.values() if r.failure is not None]
+    if failures:
+        # the results up to the failure travel with the error, so that they can be written and looked at
+        first = failures[0]
+        exc = UnreachableTarget(first["error"], first["sample"], first["time_s"])
+        exc.result = result
+        raise exc
+    return result
 
 
 _blas_lock = threading.Lock()
@@ -402,55 +444,3 @@ def single_thread_blas():
             if _blas_users == 0:
                 _blas_limiter.restore_original_limits()
                 _blas_limiter = None
-
-
-def _simulate(scenario, controllers, engine) -> SimResult:
-    from dualarm.report.metrics import compute_metrics
-
-    names = list(controllers) if controllers is not None else list(scenario.run.controllers)
-    outs = {nm: controller_outputs(nm, scenario) for nm in names}
-    _check_engine(engine)
-    if engine == "compiled":  # before any work: which controllers the compiled loop cannot run
-        bad = [nm for nm in names if parse_controller(nm)[0] == "qdmc"]
-        if bad:
-            raise ConfigError(f"the compiled loop runs DMC and PID, not {', '.join(bad)}; use engine 'auto' or 'python'", "engine")
-    if len(set(names)) != len(names):
-        raise ConfigError("controllers must not repeat", "controller")
-    cell = build_cell(scenario)
-    d = scenario.dmc
-    models: dict[str, np.ndarray] = {}
-    for o in sorted(set(outs.values())):
-        models[o] = identify_step_response(
-            cell.slave_plant(),
-            cell.q_slave_home,
-            d.model_length,
-            d.identification_step_mm * 1e-3,
-            cell.T_w_task[:3, :3],
-            outputs=o,
-            step_rad=math.radians(d.identification_step_deg),
-        )
-    runs = {}
-    for nm in names:
-        a = models[outs[nm]]
-        ctrl = make_controller(nm, cell, a)
-        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed, outs[nm], engine=engine)
-    result = SimResult(
-        scenario=scenario,
-        runs=runs,
-        metrics={},
-        step_response=models[outs[names[0]]],
-        unit_m=cell.unit_m,
-        period_s=cell.period_s,
-        cell=cell,
-        step_responses=models,
-        transient_s=cell.transient_s,
-    )
-    result.metrics = compute_metrics(result)
-    failures = [r.failure for r in runs.values() if r.failure is not None]
-    if failures:
-        # the results up to the failure travel with the error, so that they can be written and looked at
-        first = failures[0]
-        exc = UnreachableTarget(first["error"], first["sample"], first["time_s"])
-        exc.result = result
-        raise exc
-    return result

@@ -1,0 +1,468 @@
+"""The closed loop's body, written once, and its two runners.
+
+One sample k (period T) is split at the controller:
+
+:func:`observe` (compiled)
+    both arms' forward kinematics (encoders), the master's unplanned
+    displacement, the recorded arrays, the laser (acquisition, delivery
+    after its latency), the master-end estimator, and, before the last
+    sample, the reference over the horizon and the measured output y(k);
+    a NaN or inf in either is refused here, before any controller sees it;
+the controller
+    ``u(k) = step(y(k), y_r(k+1..k+P))``;
+:func:`actuate` (compiled)
+    the commanded tool pose (position outputs: the desired orientation of
+    the next sample, open loop), the slave's IK, both arms' joint servos.
+
+Every stage is the stage's own kernel: the servo
+(:func:`dualarm.robot.servo.servo_step`), the laser
+(:func:`dualarm.coordination.sensor.laser_frame`), the estimator
+(:func:`dualarm.coordination.estimator.estimator_step`), the frames
+(:mod:`dualarm.coordination.frames`), the kinematics
+(:mod:`dualarm.robot._kin_kernels`), DMC
+(:func:`dualarm.control._kernels.dmc_ws_step`) and PID
+(:func:`dualarm.control.pid.pid_step`).
+
+Two runners of the one body:
+
+* :func:`run_fused`: one compiled call runs every sample, the controller
+  inside (DMC on its compiled workspace, PID);
+* :func:`run_stepwise`: a Python loop calls :func:`observe` and
+  :func:`actuate` per sample and ``controller.step`` in between: any
+  controller (QDMC, yours).
+
+They run the same kernels on the same arrays, so they agree bit for bit
+(the tests compare every recorded array).  The run's arrays travel in three
+named tuples: :class:`Plan` (constants), :class:`State` (what changes) and
+:class:`Record` (what is kept).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import time
+from collections import namedtuple
+
+import numpy as np
+from llvmlite import binding as llvm_binding
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from dualarm._jitcache import drop_stale
+from dualarm.control._kernels import dmc_ws_step, workspace_layout
+from dualarm.control.pid import pid_step
+from dualarm.coordination.estimator import DEV, DEV_R, deviation_at_into, estimator_state, estimator_step
+from dualarm.coordination.frames import exp_so3_into, log_so3_into, mul3_into, mul3t_into, mul4_into, to_task_into
+from dualarm.coordination.sensor import ACQUIRED, laser_frame
+from dualarm.robot._kin_kernels import arm_ik_into, fk_into
+from dualarm.robot.servo import servo_step
+
+#: status of observe, actuate and the runners: ok, the slave's IK failed
+#: (State.fail = [sample, residual, x, y, z]), the controller's input not finite
+#: (fail = [sample, 0 (y) or 1 (reference), row, column, value]), a controller
+#: that does not fit the loop's shapes
+OK, IK_FAILED, BAD_MEASUREMENT, BAD_SHAPE = 0, 1, 2, 3
+#: controllers the fused runner runs
+DMC_KIND, PID_KIND = 0, 1
+#: the IK's tolerance and iteration limit (the toolbox's LM, as Arm.ik)
+IK_TOL, IK_ITERATIONS = 1e-9, 60
+
+#: constants of a run (m, rad, s; world frame unless named otherwise)
+Plan = namedtuple(
+    "Plan",
+    [
+        "s_consts", "s_jtype", "s_qlim", "m_consts", "m_jtype", "m_qlim",  # kinematics tables (kin_table)
+        "phi", "gam", "vmax", "amax",  # joint servos (both arms)
+        "q_ff",  # (n, 6) the master's joint commands
+        "dist",  # (n, 3) the master end's unplanned displacement
+        "T_me_st_path", "p_me_plan", "R_me_plan", "R_st_plan", "off_plan",  # plans, (>= n + P) rows
+        "T_w_task", "R0", "mount",  # task frame, the tool's home orientation, the sensor on the tool
+        "noise", "rot_noise", "drop", "fault",  # the laser's draws by acquisition, its faults by sample
+        "est_cfg",  # the estimator's settings (MasterEndEstimator.settings)
+        "cfg_i",  # [every, latency_samples, P, pose (0/1)]
+        "cfg_f",  # [period_s, max_range_m, orientation_noise_std_rad]
+    ],
+)
+#: what changes during a run
+State = namedtuple(
+    "State",
+    [
+        "q_s", "qd_s", "q_m", "qd_m", "limited",  # joint states
+        "T_st", "T_me", "T_des", "T_cmd", "R_a", "R_b", "dev_R", "v3",  # scratch
+        "sensor_hist",  # (n, 4, 4) sensor pose by sample
+        "m_valid", "m_pos", "m_rot", "counts",  # the laser's frames by acquisition sample, its counts
+        "est",  # the estimator's state
+        "y", "ref", "u", "q_new",  # controller input and output, the IK's solution
+        "fail", "steps",  # why a run stopped; controller steps taken
+    ],
+)
+#: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
+Record = namedtuple(
+    "Record",
+    [
+        "reference", "actual", "predicted", "command", "master_actual", "deviation",
+        "R_actual", "R_desired", "q_m", "q_s", "q_s_cmd", "step_time",
+    ],
+)
+
+
+# the monotonic clock for step times, called from compiled code by name (a ctypes
+# pointer would stop numba from caching the kernel): the symbol is registered
+# with LLVM's JIT once per process, the call is emitted by an intrinsic
+_libc = ctypes.CDLL(None)
+llvm_binding.add_symbol("clock_gettime", ctypes.cast(_libc.clock_gettime, ctypes.c_void_p).value)
+_CLOCK_MONOTONIC = 1
+
+
+@intrinsic
+def _clock_ns(typingctx):  # pragma: no cover - compiled
+    def codegen(context, builder, signature, args):
+        i32, i64 = ir.IntType(32), ir.IntType(64)
+        ts_t = ir.LiteralStructType([i64, i64])
+        fnty = ir.FunctionType(i32, [i32, ts_t.as_pointer()])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "clock_gettime")
+        ts = cgutils.alloca_once(builder, ts_t)
+        builder.call(fn, [ir.Constant(i32, _CLOCK_MONOTONIC), ts])
+        sec = builder.load(cgutils.gep_inbounds(builder, ts, 0, 0))
+        nsec = builder.load(cgutils.gep_inbounds(builder, ts, 0, 1))
+        return builder.add(builder.mul(sec, ir.Constant(i64, 1000000000)), nsec)
+
+    return types.int64(), codegen
+
+
+@njit(cache=True, nogil=True)
+def now_ns():  # pragma: no cover - compiled
+    """CLOCK_MONOTONIC in ns, from compiled code."""
+    return _clock_ns()
+
+
+# ------------------------------------------------------------------ the body
+@njit(cache=True, nogil=True)
+def measure(pl, st):  # pragma: no cover - compiled
+    """The measured output y(k) into st.y from the slave's joint states: tool position (task frame, m), and for pose outputs its rotation vector relative to home (rad, task axes)."""
+    fk_into(pl.s_consts, pl.s_jtype, st.q_s, st.T_st)
+    to_task_into(st.T_st[:3, 3], pl.T_w_task, st.y, 0)
+    if pl.cfg_i[3] != 0:
+        R_task = pl.T_w_task
+        mul3t_into(st.T_st[:3, :3], pl.R0, st.R_a)
+        log_so3_into(st.R_a, st.v3)
+        v = st.v3
+        for c in range(3):
+            st.y[3 + c] = R_task[0, c] * v[0] + R_task[1, c] * v[1] + R_task[2, c] * v[2]
+
+
+@njit(cache=True, nogil=True)
+def _first_non_finite(y, ref, fail):  # pragma: no cover - compiled
+    """The first NaN or inf of y (ny,), then of ref (P, ny), named as MeasurementError.check names it.
+
+    Returns True and sets fail[1:5] = [0 (y) or 1 (reference), row, column, value] if there is one.
+    """
+    for c in range(y.shape[0]):
+        if not math.isfinite(y[c]):
+            fail[1], fail[2], fail[3], fail[4] = 0.0, c, 0.0, y[c]
+            return True
+    for i in range(ref.shape[0]):
+        for c in range(ref.shape[1]):
+            if not math.isfinite(ref[i, c]):
+                fail[1], fail[2], fail[3], fail[4] = 1.0, i, c, ref[i, c]
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def observe(k, pl, st, rc):  # pragma: no cover - compiled
+    """Sample k up to the controller (see the module docstring); returns OK or BAD_MEASUREMENT.
+
+    At the last sample (k = K) it only records, and repeats the last command.
+    """
+    K = rc.reference.shape[0] - 1
+    every, lat, P = pl.cfg_i[0], pl.cfg_i[1], pl.cfg_i[2]
+    pose = pl.cfg_i[3] != 0
+    T = pl.cfg_f[0]
+    Tw = pl.T_w_task
+    T_st, T_me, T_des = st.T_st, st.T_me, st.T_des
+    measure(pl, st)
+    fk_into(pl.m_consts, pl.m_jtype, st.q_m, T_me)
+    for c in range(3):
+        T_me[c, 3] += pl.dist[k, c]  # what the plan does not know (vibration, drift)
+    for c in range(3):
+        rc.actual[k, c] = st.y[c]
+    rc.q_s[k] = st.q_s
+    rc.q_m[k] = st.q_m
+    mul4_into(T_me, pl.T_me_st_path[k], T_des)
+    to_task_into(T_des[:3, 3], Tw, rc.reference[k], 0)
+    rc.R_actual[k] = T_st[:3, :3]
+    rc.R_desired[k] = T_des[:3, :3]
+    to_task_into(T_me[:3, 3], Tw, rc.master_actual[k], 0)
+    mul4_into(T_st, pl.mount, st.sensor_hist[k])
+    # the laser looks at the master's end
+    if k % every == 0:
+        ai = st.counts[ACQUIRED]
+        st.m_valid[k] = laser_frame(
+            st.sensor_hist[k], T_me[:3, 3], T_me[:3, :3], True, pl.cfg_f[1], pl.cfg_f[2],
+            pl.noise[ai], pl.rot_noise[ai], pl.drop[ai], pl.fault[k], st.counts, st.m_pos[k], st.m_rot[k], st.R_a,
+        )
+    # the measurement acquired lat samples ago is delivered now
+    ja = k - lat
+    delivered = ja >= 0 and st.m_valid[ja]
+    ja_i = max(ja, 0)
+    j = ja_i if pl.est_cfg[0] != 0.0 else k
+    estimator_step(st.est, pl.est_cfg, k, delivered, ja_i, st.m_pos[ja_i], st.m_rot[ja_i], True, st.sensor_hist[j],
+                   pl.p_me_plan[j], pl.R_me_plan[j], True, st.R_a)
+    est = st.est
+    dev_R = st.dev_R
+    for r in range(3):
+        for c in range(3):
+            dev_R[r, c] = est[DEV_R + 3 * r + c]
+    for c in range(3):
+        rc.deviation[k, c] = Tw[0, c] * est[DEV] + Tw[1, c] * est[DEV + 1] + Tw[2, c] * est[DEV + 2]
+    if k == K:
+        rc.command[k] = rc.command[k - 1]
+        rc.q_s_cmd[k] = rc.q_s_cmd[k - 1]
+        return OK
+    # reference over the horizon: the deviation applied to the master plan, through T_me_st
+    v3, ref, off_plan = st.v3, st.ref, pl.off_plan
+    for i in range(P):
+        kk = k + 1 + i
+        deviation_at_into(est, (i + 1) * T, v3, 0)
+        for c in range(3):
+            off = off_plan[kk, 0] * dev_R[c, 0] + off_plan[kk, 1] * dev_R[c, 1] + off_plan[kk, 2] * dev_R[c, 2]
+            v3[c] = pl.p_me_plan[kk, c] + v3[c] + off
+        to_task_into(v3, Tw, ref[i], 0)
+        if pose:
+            mul3_into(dev_R, pl.R_st_plan[kk], st.R_a)
+            mul3t_into(st.R_a, pl.R0, st.R_b)
+            log_so3_into(st.R_b, v3)
+            for c in range(3):
+                ref[i, 3 + c] = v3[0] * Tw[0, c] + v3[1] * Tw[1, c] + v3[2] * Tw[2, c]
+    # no NaN or inf reaches a controller
+    if _first_non_finite(st.y, ref, st.fail):
+        st.fail[0] = k
+        return BAD_MEASUREMENT
+    return OK
+
+
+@njit(cache=True, nogil=True)
+def actuate(k, pl, st, rc):  # pragma: no cover - compiled
+    """Sample k from the command st.u on: the commanded pose, the slave's IK, both arms' servos; returns OK or IK_FAILED."""
+    pose = pl.cfg_i[3] != 0
+    T = pl.cfg_f[0]
+    Tw = pl.T_w_task
+    u = st.u
+    for c in range(u.shape[0]):
+        rc.command[k, c] = u[c]
+    T_cmd = st.T_cmd
+    if pose:
+        v3 = st.v3
+        for c in range(3):
+            v3[c] = Tw[c, 0] * u[3] + Tw[c, 1] * u[4] + Tw[c, 2] * u[5]
+        exp_so3_into(v3[0], v3[1], v3[2], st.R_a)
+        mul3_into(st.R_a, pl.R0, st.R_b)
+    else:
+        mul3_into(st.dev_R, pl.R_st_plan[k + 1], st.R_b)  # the desired orientation of the next sample, open loop
+    T_cmd[:3, :3] = st.R_b
+    for c in range(3):
+        T_cmd[c, 3] = u[0] * Tw[c, 0] + u[1] * Tw[c, 1] + u[2] * Tw[c, 2] + Tw[c, 3]
+    ok, res = arm_ik_into(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, st.q_s, IK_TOL, IK_ITERATIONS, st.q_new)
+    if not ok:
+        st.fail[0] = k + 1
+        st.fail[1] = res
+        st.fail[2] = T_cmd[0, 3]
+        st.fail[3] = T_cmd[1, 3]
+        st.fail[4] = T_cmd[2, 3]
+        return IK_FAILED
+    rc.q_s_cmd[k] = st.q_new
+    servo_step(st.q_s, st.qd_s, st.q_new, pl.phi, pl.gam, pl.vmax, pl.amax, T, st.limited)
+    servo_step(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, T, st.limited)
+    return OK
+
+
+@njit(cache=True, nogil=True)
+def dmc_record(k, ws, ws_off, predicted, snap_free, snap_err, snap_every):  # pragma: no cover - compiled
+    """After a DMC step on workspace ``ws``: y(k+1|k) = free(k+1) + a_1 du(k) into predicted[k+1], and every snap_every samples the horizon's free response and error."""
+    o_a, o_d, o_f, o_r, N, nu, P = ws_off[0], ws_off[2], ws_off[3], ws_off[4], ws_off[5], ws_off[6], ws_off[7]
+    ny = predicted.shape[1]
+    for o in range(ny):
+        s = 0.0
+        for jj in range(nu):
+            s += ws[o_a + (o * nu + jj) * 2 * N] * ws[o_d + jj]  # a is stored twice over (2N)
+        predicted[k + 1, o] = ws[o_f + o * P] + s  # free is output-major
+    if k % snap_every == 0:
+        i = k // snap_every
+        for r in range(P * ny):
+            snap_free[i, r] = ws[o_f + r]
+            snap_err[i, r] = ws[o_r + r]
+
+
+@njit(cache=True, nogil=True)
+def run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, snap_every):  # pragma: no cover - compiled
+    """Every sample in one compiled call: observe, the controller (DMC on ``ws`` or PID on ``pid_f``, ``pid_st``), actuate.
+
+    Returns the status of the sample that stopped the run, or OK.
+    """
+    K = rc.reference.shape[0] - 1
+    u = st.u
+    ny = u.shape[0]
+    o_u = ws_off[1]
+    for k in range(K):
+        status = observe(k, pl, st, rc)
+        if status != OK:
+            return status
+        t0 = now_ns()
+        if kind == DMC_KIND:
+            if dmc_ws_step(ws, st.ref, st.y) != 0:
+                return BAD_SHAPE
+            for c in range(ny):
+                u[c] = ws[o_u + c]
+        else:
+            pid_step(pid_f, pid_st, st.y, st.ref[0], u)
+        rc.step_time[k] = (now_ns() - t0) * 1e-9
+        st.steps[0] += 1
+        if kind == DMC_KIND:
+            dmc_record(k, ws, ws_off, rc.predicted, snap_free, snap_err, snap_every)
+        status = actuate(k, pl, st, rc)
+        if status != OK:
+            return status
+    return observe(K, pl, st, rc)
+
+
+def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshots=None, snap_every: int = 100, name: str = "controller") -> int:
+    """Every sample from Python: :func:`observe`, ``controller.step(y, reference)``, :func:`actuate`.
+
+    ``before_step(q_slave)``, if given, runs before each step (QDMC's
+    joint-speed move matrix).  ``dmc_ws`` = (workspace, offsets, snap_free,
+    snap_err) for a DMC on its compiled workspace: its predictions are read
+    as :func:`run_fused` reads them; otherwise a controller with
+    ``prediction`` gives ``next_prediction`` and, every ``snap_every``
+    samples, ``prediction[:, :3]`` into ``snapshots``.  Returns the status.
+    """
+    K = rc.reference.shape[0] - 1
+    ny = st.u.shape[0]
+    has_pred = dmc_ws is None and hasattr(controller, "prediction")
+    clock = time.perf_counter_ns
+    for k in range(K):
+        status = observe(k, pl, st, rc)
+        if status != OK:
+            return status
+        if before_step is not None:
+            before_step(st.q_s.copy())
+        y, ref = st.y.copy(), st.ref.copy()  # the controller's to keep
+        t0 = clock()
+        u = controller.step(y, ref)
+        rc.step_time[k] = (clock() - t0) * 1e-9
+        st.steps[0] += 1
+        st.u[:] = checked_command(u, ny, name)
+        if dmc_ws is not None:
+            dmc_record(k, dmc_ws[0], dmc_ws[1], rc.predicted, dmc_ws[2], dmc_ws[3], snap_every)
+        elif has_pred:
+            rc.predicted[k + 1] = controller.next_prediction
+            if k % snap_every == 0 and snapshots is not None:
+                snapshots[k] = np.array(controller.prediction, dtype=float)[:, :3].copy()
+        status = actuate(k, pl, st, rc)
+        if status != OK:
+            return status
+    return observe(K, pl, st, rc)
+
+
+def checked_command(u, ny: int, name: str) -> np.ndarray:
+    """A controller's command as (ny,) finite floats, or a one-line ConfigError naming the controller."""
+    from dualarm.errors import ConfigError
+
+    try:
+        v = np.asarray(u, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: step() must return {ny} numbers (the task-frame command), got {type(u).__name__}", "controller") from None
+    if v.shape != (ny,):
+        if v.size == ny:
+            v = v.reshape(ny)
+        else:
+            raise ConfigError(f"{name}: step() must return {ny} numbers (the task-frame command), got shape {v.shape}", "controller")
+    if not np.isfinite(v).all():
+        i = int(np.argwhere(~np.isfinite(v))[0][0])
+        raise ConfigError(f"{name}: step() returned u[{i}] = {float(v[i])!r}; a command must be finite", "controller")
+    return v
+
+
+# ------------------------------------------------------------------ set-up
+def dmc_offsets(controller, P: int) -> np.ndarray:
+    """Where :func:`dmc_record` and :func:`run_fused` find a, u, du, free, err in a DMC workspace, then N, nu, P."""
+    lay = workspace_layout(controller.N, controller.ny, controller.nu, P)
+    return np.array([lay["a"].start, lay["u"].start, lay["du"].start, lay["free"].start, lay["err"].start,
+                     controller.N, controller.nu, P], dtype=np.int64)
+
+
+def prepare(cell, outputs: str, sensor, estimator) -> tuple[Plan, State, Record]:
+    """The run's arrays: constants from the cell, a fresh state, empty records.
+
+    ``sensor`` is the run's fresh, seeded :class:`~dualarm.coordination.sensor.LaserSensor`
+    (its random numbers are drawn here, in the order :meth:`~LaserSensor.acquire`
+    draws them; the run counts into its :attr:`~LaserSensor.counts`);
+    ``estimator`` a fresh :class:`~dualarm.coordination.estimator.MasterEndEstimator`
+    (the run updates its :attr:`~MasterEndEstimator.state`).  Raises
+    NotImplementedError for an arm the compiled kinematics do not handle.
+    """
+    from dualarm.robot._kin_kernels import kin_table
+
+    K, T = cell.samples, cell.period_s
+    P = cell.scenario.dmc.P
+    pose = outputs == "pose"
+    ny = 6 if pose else 3
+    n = K + 1
+    s_c, s_j, s_q = kin_table(cell.slave, exact=True)
+    m_c, m_j, m_q = kin_table(cell.master, exact=True)
+    servo = cell.servo()
+    noise, rot_noise, drop = sensor.draws(K // sensor.every + 1)
+    cfg = sensor.config
+    c = np.ascontiguousarray
+    pl = Plan(
+        s_c, s_j, s_q, m_c, m_j, m_q,
+        c(servo.phi), c(servo.gamma), c(servo.max_velocity, dtype=float), c(servo.max_acceleration, dtype=float),
+        c(cell.master_feedforward(), dtype=float),
+        c(cell.disturbance_w, dtype=float),
+        c(cell.T_me_st_path, dtype=float), c(cell.master_plan[:, :3, 3]), c(cell.master_plan[:, :3, :3]),
+        c(cell.R_slave_tool, dtype=float), c(cell.offset_plan, dtype=float),
+        c(cell.T_w_task, dtype=float), c(cell.R_home, dtype=float), c(sensor.mount, dtype=float),
+        c(noise), c(rot_noise), c(drop), c(sensor.frame_fault_offsets(n)),
+        c(estimator.settings),
+        np.array([sensor.every, sensor.latency_samples, P, 1 if pose else 0], dtype=np.int64),
+        np.array([T, cfg.max_range_m, cfg.orientation_noise_std_rad], dtype=float),
+    )
+    st = State(
+        np.array(cell.q_slave_home, dtype=float), np.zeros(6), np.array(cell.q_master_plan[0], dtype=float), np.zeros(6),
+        np.zeros(6, dtype=np.bool_),
+        np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((4, 4)), np.eye(4), np.zeros((3, 3)), np.zeros((3, 3)), np.eye(3), np.zeros(3),
+        np.zeros((n, 4, 4)),
+        np.zeros(n, dtype=np.bool_), np.zeros((n, 3)), np.zeros((n, 3, 3)), sensor.counts,
+        estimator.state,
+        np.zeros(ny), np.zeros((P, ny)), np.zeros(ny), np.zeros(6),
+        np.zeros(5), np.zeros(1, dtype=np.int64),
+    )
+    rc = Record(
+        np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),
+        np.zeros((n, 3, 3)), np.zeros((n, 3, 3)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros(K),
+    )
+    return pl, st, rc
+
+
+def output_now(pl: Plan, st: State) -> np.ndarray:
+    """y at the current joint states (the controller's y0), as :func:`observe` measures it."""
+    measure(pl, st)
+    return st.y.copy()
+
+
+__all__ = [
+    "BAD_MEASUREMENT", "BAD_SHAPE", "DMC_KIND", "IK_FAILED", "OK", "PID_KIND", "Plan", "Record", "State",
+    "actuate", "checked_command", "dmc_offsets", "dmc_record", "estimator_state", "observe", "output_now", "prepare",
+    "run_fused", "run_stepwise",
+]
+
+# the kernels above call the stages' kernels in other files: a change there must recompile them
+drop_stale(
+    observe,
+    __file__,
+    ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/sensor.py",
+     "robot/_kin_kernels.py", "robot/servo.py"],
+)

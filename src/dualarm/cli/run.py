@@ -76,11 +76,12 @@ def add_parser(sub) -> None:
         "Python loop; any controller), auto (fused where possible); compiled and python: former names of fused and stepwise",
     )
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    r.add_argument("--report", action="store_true", help="also write report.html, the interactive report (see `dualarm report`)")
     r.add_argument("--strict", action="store_true", help="treat warnings as errors: exit 4 after writing the results")
     r.add_argument("--quiet", action="store_true", help="print only the output directory (and warnings)")
 
 
-def write_outputs(result, out: ResultDir, figures: bool) -> list[str]:
+def write_outputs(result, out: ResultDir, figures: bool, report: bool = False) -> list[str]:
     """Write the result's files under the output rule; returns warnings about files that could not be made."""
     from dualarm.report.timeseries import write_timeseries
 
@@ -100,6 +101,12 @@ def write_outputs(result, out: ResultDir, figures: bool) -> list[str]:
                     problems.append(f"figures not written for the failed run ({type(exc).__name__}: {exc})")
             else:
                 write_figures(result, tmp)
+        if report and result.scenario.outputs.timeseries:  # read back from the files just written, before the move
+            from dualarm.report.html import REPORT_FILE, run_report_html, write_text_atomic
+
+            write_text_atomic(tmp / REPORT_FILE, run_report_html(tmp, cell=getattr(result, "cell", None)))
+        elif report:
+            problems.append("report.html not written: it needs timeseries.csv (outputs.timeseries = false)")
     return problems
 
 
@@ -123,7 +130,7 @@ def run(args) -> int:
         if result is None:
             raise
         failure = exc
-    problems = write_outputs(result, out, figures=not args.no_figures)
+    problems = write_outputs(result, out, figures=not args.no_figures, report=getattr(args, "report", False))
     if not args.quiet:
         Console(width=max(100, shutil.get_terminal_size().columns)).print(summary_table(result.metrics))
         line = placement_line(result.metrics)

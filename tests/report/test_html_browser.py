@@ -1,0 +1,126 @@
+"""The run report in a real browser: Debian's Chromium, headless, driven by Playwright.
+
+Skipped (one line in the summary, saying why) where /usr/bin/chromium or
+Playwright is missing; `.ci/run` installs Chromium, so CI runs them.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+if not Path(CHROMIUM).is_file() or shutil.which(CHROMIUM) is None:
+    pytest.skip(f"BROWSER TESTS SKIPPED: {CHROMIUM} not found (apt-get install -y chromium; .ci/run does)",
+                allow_module_level=True)
+try:
+    from playwright.sync_api import sync_playwright
+except ImportError:  # pragma: no cover - a test extra
+    pytest.skip("BROWSER TESTS SKIPPED: playwright is not installed (pip install -e '.[test]')", allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def _open(browser, path: Path):
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    problems: list[str] = []
+    page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
+    page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+    page.on("request", lambda r: problems.append(f"request: {r.url}") if not r.url.startswith(("file:", "data:", "blob:")) else None)
+    page.goto(path.as_uri())
+    page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+    return page, problems
+
+
+def _wait_until(page, expr: str, timeout_s: float = 10.0) -> None:
+    """Poll ``expr`` (page.wait_for_function would evaluate a string, which the report's CSP forbids)."""
+    import time
+
+    end = time.monotonic() + timeout_s
+    while not page.evaluate(expr):
+        if time.monotonic() > end:
+            raise AssertionError(f"{expr} still false after {timeout_s} s")
+        page.wait_for_timeout(50)
+
+
+def _slave_xyz(page) -> np.ndarray:
+    return np.array(page.evaluate("(() => { const d = document.getElementById('scene').data[1]; return [d.x, d.y, d.z]; })()"),
+                    dtype=float)
+
+
+def _cursors(page) -> list[float]:
+    return page.evaluate("Array.from(document.querySelectorAll('div.plot[id^=plot-]')).map(d => d.layout.shapes[0].x0)")
+
+
+def test_report_plays_scrubs_and_draws(browser, short_run_dir, tmp_path):
+    page, problems = _open(browser, short_run_dir / "report.html")
+    # the 3D cell is drawn with WebGL, every time plot is there
+    assert page.evaluate("!!document.querySelector('#scene canvas') && !!document.createElement('canvas').getContext('webgl')")
+    assert page.evaluate("document.querySelectorAll('div.plot[id^=plot-] .main-svg').length") >= 4
+    assert page.evaluate("dualarmReport.time()") == 0.0
+    xyz0 = _slave_xyz(page)
+
+    # play: the animation's time and the slave arm's coordinates advance, the cursor follows
+    page.click("#play")
+    _wait_until(page, "dualarmReport.frame() >= 3")
+    page.click("#play")  # pause
+    t1, k1 = page.evaluate("dualarmReport.time()"), page.evaluate("dualarmReport.frame()")
+    assert t1 > 0 and not page.evaluate("dualarmReport.playing()")
+    assert np.abs(_slave_xyz(page) - xyz0).max() > 1e-4  # metres: the slave moved
+    ft = page.evaluate("dualarmReport.frameTime()")
+    assert _cursors(page) == pytest.approx([ft] * len(_cursors(page)))
+
+    # the slider moves time, the arm and every plot's cursor
+    n = page.evaluate("dualarmReport.frames")
+    page.eval_on_selector("#slider", "(s, v) => { s.value = v; s.dispatchEvent(new Event('input')); }", str(n - 1))
+    assert page.evaluate("dualarmReport.frame()") == n - 1
+    t_end = page.evaluate("dualarmReport.endTime")
+    assert t_end == pytest.approx(0.4, abs=1e-9)
+    assert _cursors(page) == pytest.approx([t_end] * 4)
+    assert page.text_content("#time").startswith("0.400 s")
+    page.eval_on_selector("#slider", "(s, v) => { s.value = v; s.dispatchEvent(new Event('input')); }", str(n // 2))
+    mid = page.evaluate("dualarmReport.frameTime()")
+    assert 0.1 < mid < 0.3 and _cursors(page) == pytest.approx([mid] * 4)
+
+    # an event's button jumps to its instant (the transient's end: 0.3 s)
+    page.click("button[data-t='0.300000']")
+    assert page.evaluate("dualarmReport.frameTime()") == pytest.approx(0.3, abs=0.005)
+    assert _cursors(page)[0] == pytest.approx(0.3, abs=0.005)
+
+    # a screenshot that is not blank: the whole view, and the 3D scene's own pixels
+    shot = tmp_path / "report.png"
+    page.screenshot(path=str(shot))
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
+    assert img.shape[:2] == (900, 1400) and img.std() > 25
+    box = page.eval_on_selector("#scene", "d => { const r = d.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; }")
+    x, y, w, h = (int(v) for v in box)
+    scene = img[y: y + h, x: x + w]
+    red = (scene[..., 0] > 150) & (scene[..., 1] < 90) & (scene[..., 2] < 90)  # the slave arm's links
+    assert scene.std() > 15 and red.sum() > 300
+    assert problems == []
+
+
+def test_hostile_strings_stay_text(browser, short_run_dir, evil_strings):
+    """The <script> in the name and the <img onerror> in the description are shown as text; neither runs."""
+    page, problems = _open(browser, short_run_dir / "report.html")
+    name, desc = evil_strings
+    assert page.evaluate("window.__pwned === undefined")
+    assert page.text_content("header h1").endswith(name)
+    assert page.text_content("header .desc") == desc
+    assert page.title().startswith(name)
+    assert page.evaluate("document.querySelectorAll('header img, header script').length") == 0
+    assert problems == []

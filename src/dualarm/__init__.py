@@ -24,6 +24,7 @@ __all__ = [
     "UnreachableTarget",
     "load_scenario",
     "simulate",
+    "sweep",
     "__version__",
 ]
 
@@ -39,6 +40,10 @@ def __getattr__(name: str):
         from dualarm.sim.closed_loop import simulate
 
         return simulate
+    if name == "sweep":
+        from dualarm.study import sweep
+
+        return sweep
     raise AttributeError(f"module 'dualarm' has no attribute {name!r}")
 
 

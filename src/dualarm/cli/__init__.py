@@ -13,11 +13,11 @@ from __future__ import annotations
 import argparse
 
 from dualarm import __version__
-from dualarm.cli import calibrate, presets, report, run, validate
+from dualarm.cli import calibrate, presets, report, run, sweep, validate
 from dualarm.cli._common import EXIT_CODES, command_line, err
 from dualarm.errors import DualArmError
 
-COMMANDS = {"run": run, "presets": presets, "validate": validate, "calibrate": calibrate, "report": report}
+COMMANDS = {"run": run, "presets": presets, "validate": validate, "calibrate": calibrate, "sweep": sweep, "report": report}
 
 
 def _parser() -> argparse.ArgumentParser:

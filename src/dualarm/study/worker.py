@@ -1,0 +1,263 @@
+"""What a worker runs: one run of a sweep (all its controllers), from plain data to plain metric rows.
+
+Tasks travel as plain dicts (the base scenario as JSON, the run's overrides)
+and come back as plain dicts: a :class:`~dualarm.sim.result.SimResult` holds
+compiled objects and does not pickle, and nothing here depends on which
+process runs it.
+
+Each worker process keeps what does not change between runs
+(:class:`CellCache`): the built cell (arms, frames, plans, reach check) and
+the identified step responses, keyed on the cell-defining parameters
+(:func:`cell_key`); the PID tuning is remembered per identified model by the
+closed loop itself.  A run whose sensor, controller weights or seed differ
+reuses the cell with its own sensor settings (:func:`cell_for`), which gives
+the same numbers as :func:`dualarm.simulate` (tested bit for bit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections import OrderedDict
+
+import numpy as np
+
+from dualarm.errors import DualArmError
+
+#: scenario sections that never reach the built cell (the sensor's settings are set per run)
+_NOT_IN_CELL = ("name", "description", "sensor", "pid", "run", "outputs")
+#: of [dmc], what the cell and the identification depend on
+_DMC_IN_CELL = ("P", "model_length", "identification_step_mm", "identification_step_deg")
+
+
+def _dump(sc) -> dict:
+    return sc.model_dump(mode="json")
+
+
+def geometry_key(sc) -> str:
+    """What decides reach: arms, frames, path, timing, limits, the horizon (no disturbance, no seed)."""
+    d = _dump(sc)
+    for k in _NOT_IN_CELL + ("seed", "disturbance"):
+        d.pop(k, None)
+    d["dmc"] = {k: d["dmc"][k] for k in _DMC_IN_CELL}
+    return json.dumps(d, sort_keys=True)
+
+
+def cell_key(sc) -> str:
+    """The cell-defining parameters: the geometry, the disturbance, and the seed if the drift uses it."""
+    d = json.loads(geometry_key(sc))
+    d["disturbance"] = _dump(sc)["disturbance"]
+    if sc.disturbance.drift_std_mm > 0:
+        d["seed"] = sc.seed
+    return json.dumps(d, sort_keys=True)
+
+
+def sensor_config(sc):
+    """The laser's settings of a scenario in SI units (as the cell builds them)."""
+    from dualarm.coordination.sensor import SensorConfig
+
+    sn = sc.sensor
+    return SensorConfig(
+        rate_hz=sn.rate_hz,
+        latency_s=sn.latency_ms * 1e-3,
+        noise_std_m=sn.noise_std_mm * 1e-3,
+        dropout_probability=sn.dropout_probability,
+        max_range_m=sn.max_range_mm * 1e-3,
+        mount=tuple(map(tuple, sn.mount.matrix())),
+        orientation_noise_std_rad=math.radians(sn.orientation_noise_std_deg),
+    )
+
+
+class CellCache:
+    """Built cells and identified models per :func:`cell_key` (least recently used dropped beyond ``size``)."""
+
+    def __init__(self, size: int = 8):
+        self.size = size
+        self._cells: OrderedDict[str, tuple] = OrderedDict()
+        self.builds = 0
+        self.hits = 0
+
+    def get(self, sc):
+        """(cell built for a scenario with the same key, {outputs: step response}) ."""
+        from dualarm.sim.cell import build_cell
+
+        key = cell_key(sc)
+        if key in self._cells:
+            self._cells.move_to_end(key)
+            self.hits += 1
+            return self._cells[key]
+        entry = (build_cell(sc), {})
+        self.builds += 1
+        self._cells[key] = entry
+        while len(self._cells) > self.size:
+            self._cells.popitem(last=False)
+        return entry
+
+    def model(self, cell, models: dict, outputs: str) -> np.ndarray:
+        from dualarm.sim.identify import identify_step_response
+
+        if outputs not in models:
+            d = cell.scenario.dmc
+            models[outputs] = identify_step_response(
+                cell.slave_plant(), cell.q_slave_home, d.model_length, d.identification_step_mm * 1e-3,
+                cell.T_w_task[:3, :3], outputs=outputs, step_rad=math.radians(d.identification_step_deg),
+            )
+        return models[outputs]
+
+
+_CACHE = CellCache()
+
+
+def calibration_offset(cell, xyz_mm, rpy_deg) -> np.ndarray:
+    """The master end's apparent displacement (world, m, (K + 1, 3)) when the slave's base is off by a calibration error.
+
+    The slave's base really sits at ``T_w_sb @ D`` (D: ``xyz_mm`` then
+    ``rpy_deg`` in the slave base's frame) while the cell believes
+    ``T_w_sb``.  Everything the slave measures (its encoders, the laser) is
+    relative to its real base, so in the believed world the master's end
+    appears moved by ``E = T_w_sb D^-1 T_w_sb^-1``: a constant rigid motion,
+    applied here to the master's planned end (the master's servo lag of at
+    most a few mm, times E's rotation of about 1e-3 rad, is left out: about
+    3 um).  The 0.05-deg-sized tilt E gives the seam frame itself is not
+    modelled, only its lever arm on positions.
+    """
+    from dualarm.coordination.frames import inv, transform
+
+    D = transform(np.asarray(xyz_mm, dtype=float) * 1e-3, np.radians(np.asarray(rpy_deg, dtype=float)))
+    T_w_sb = cell.chain.T_w_sb
+    E = T_w_sb @ inv(D) @ inv(T_w_sb)
+    p = cell.master_plan[: cell.samples + 1, :3, 3] + cell.disturbance_w
+    return p @ E[:3, :3].T + E[:3, 3] - p
+
+
+def cell_for(sc, cache: CellCache | None = None, calibration_error: dict | None = None):
+    """The cell of scenario ``sc`` from the cache, with ``sc``'s own sensor and scenario; and its models dict."""
+    cache = _CACHE if cache is None else cache
+    base, models = cache.get(sc)
+    cell = dataclasses.replace(base, scenario=sc, sensor=sensor_config(sc))
+    if calibration_error:
+        xyz = calibration_error.get("calibration_error.xyz_mm", [0.0, 0.0, 0.0])
+        rpy = calibration_error.get("calibration_error.rpy_deg", [0.0, 0.0, 0.0])
+        cell = dataclasses.replace(cell, disturbance_w=cell.disturbance_w + calibration_offset(cell, xyz, rpy))
+    return cell, models
+
+
+def no_tracking(run, transient_s: float) -> dict:
+    """The error of a slave that follows the master's plan only (no laser): desired from the actual master end minus from the plan (mm)."""
+    after = run.t_s >= transient_s - 1e-12
+    after[0] = False
+    d = np.linalg.norm((run.reference - run.planned_reference)[after], axis=1) * 1e3
+    if d.size == 0:
+        return {"rms_mm": None, "max_mm": None}
+    return {"rms_mm": float(np.sqrt(np.mean(d**2))), "max_mm": float(d.max())}
+
+
+def simulate_cached(sc, controllers, cache: CellCache | None = None, calibration_error: dict | None = None, engine: str = "auto"):
+    """:func:`dualarm.simulate` with the cell and the models from the cache; returns the SimResult (never raises on a failed run)."""
+    from dualarm.report.metrics import compute_metrics
+    from dualarm.sim.closed_loop import controller_outputs, make_controller, run_loop, single_thread_blas
+    from dualarm.sim.result import SimResult
+
+    with single_thread_blas():
+        cell, models = cell_for(sc, cache, calibration_error)
+        runs = {}
+        for name in controllers:
+            outputs = controller_outputs(name, sc)
+            a = (cache or _CACHE).model(cell, models, outputs)
+            runs[name] = run_loop(cell, make_controller(name, cell, a), name, sc.seed, outputs, engine=engine)
+        first = controller_outputs(controllers[0], sc)
+        result = SimResult(
+            scenario=sc, runs=runs, metrics={}, step_response=models[first], unit_m=cell.unit_m, period_s=cell.period_s,
+            cell=cell, step_responses=dict(models), transient_s=cell.transient_s,
+        )
+        result.metrics = compute_metrics(result)
+    return result
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    """Nested metric dicts to dotted columns (numbers, strings, booleans; lists and None dropped)."""
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        elif isinstance(v, bool) or isinstance(v, str):
+            out[key] = v
+        elif isinstance(v, int) or (isinstance(v, float) and math.isfinite(v)):
+            out[key] = v
+    return out
+
+
+#: per-controller metrics that are not columns (the failure's text is the row's error)
+_SKIP = ("failure", "outputs")
+
+
+def result_rows(result, controllers) -> list[dict]:
+    """One row per controller: status, error, warnings and the flattened metrics of a SimResult."""
+    m = result.metrics
+    rows = []
+    for name in controllers:
+        cm = {k: v for k, v in m["controllers"][name].items() if k not in _SKIP}
+        run = result.runs[name]
+        fail = run.failure
+        warns = [w for w in m.get("warnings", []) if w.startswith(f"{name}:")]
+        row = {
+            "controller": name,
+            "status": "failed" if fail else "ok",
+            "error": fail["error"] if fail else None,
+            "warnings": "; ".join(warns) if warns else None,
+        }
+        row.update(flatten(cm))
+        row.update(flatten({"no_tracking": no_tracking(run, result.transient_s)}))
+        row["samples_run"] = int(len(run.t_s) - 1)
+        rows.append(row)
+    return rows
+
+
+def _scenario_from(task: dict):
+    """The run's scenario: the base (parsed once per worker and fingerprint) with the run's overrides."""
+    from dualarm.task.scenario import scenario_from_dict
+
+    fp = task["fingerprint"]
+    base = _BASES.get(fp)
+    if base is None:
+        base = _BASES[fp] = scenario_from_dict(task["base"], "sweep")
+    return base.with_overrides(task["overrides"], "sweep")
+
+
+_BASES: dict = {}
+
+
+def run_task(task: dict) -> dict:
+    """One run: ``{"run", "fingerprint", "base", "overrides", "study", "controllers"}`` -> ``{"run", "rows"}``.
+
+    A run that fails (out of reach, an unreachable command, any error) is
+    rows with ``status = "failed"`` and the one-line error, never an
+    exception: a failed run is data, not the end of the sweep.
+    """
+    controllers = task["controllers"]
+    try:
+        sc = _scenario_from(task)
+        result = simulate_cached(sc, controllers, calibration_error=task.get("study") or None)
+        rows = result_rows(result, controllers)
+    except Exception as exc:  # noqa: BLE001 - recorded in the row (a DualArmError's message, else the type too)
+        msg = str(exc) if isinstance(exc, DualArmError) else f"{type(exc).__name__}: {exc}"
+        msg = " ".join(msg.splitlines())
+        rows = [{"controller": c, "status": "failed", "error": msg, "warnings": None} for c in controllers]
+    return {"run": task["run"], "rows": rows}
+
+
+def warm() -> str:
+    """Compile (or load from numba's cache) every kernel a run uses: a tiny paper run with DMC and PID."""
+    from dualarm.task.scenario import load_scenario
+
+    sc = load_scenario("paper").with_overrides(
+        {"timing.samples": 60, "dmc.P": 10, "dmc.M": 5, "dmc.model_length": 40, "run.transient_s": 0.01}
+    )
+    simulate_cached(sc, ["dmc", "pid"], cache=CellCache(1))
+    return "warm"
+
+
+__all__ = ["CellCache", "calibration_offset", "cell_for", "cell_key", "geometry_key", "no_tracking", "result_rows", "run_task",
+           "simulate_cached", "warm"]

@@ -961,6 +961,9 @@ def _main(args) -> int:
     (HERE / "results.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
     (HERE / "RESULTS.md").write_text(results_md(meta, lines, eq_lines, paper, missing, rows, eq) + "\n")
     print(f"\nwrote {HERE / 'results.json'} and {HERE / 'RESULTS.md'}")
+    import sweep_bench  # the sweep entries: a section of their own in RESULTS.md (rerun on a full run, else kept)
+
+    sweep_bench.after_bench(rerun=not args.only)
     return 0
 
 

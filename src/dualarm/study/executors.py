@@ -2,8 +2,9 @@
 
 * ``workers=0``: in this process, one run after another (:class:`InlineExecutor`).
 * ``workers=N`` (default: every core): a :class:`concurrent.futures.ProcessPoolExecutor`
-  of N processes.  It opens no port.  Each worker compiles (or loads from
-  numba's cache) the kernels once, before its first run.
+  of N processes.  It opens no port.  The kernels are compiled (or loaded
+  from numba's cache) once before the first run: in this process, whose
+  forked workers inherit them (Linux), or in each worker (other systems).
 * ``scheduler="tcp://host:port"`` or ``"tls://host:port"``: a running
   ``dask scheduler`` with ``dask worker`` processes, through
   ``distributed.Client(...).get_executor()``.  Every worker is warmed once
@@ -129,7 +130,12 @@ def executor(workers: int | None = None, scheduler=None, security=None, timeout_
     if workers == 0:
         yield InlineExecutor(), 1, "this process"
         return
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=_init_worker)
+    ctx = _pool_context()
+    if ctx.get_start_method() == "fork":
+        from dualarm.study.worker import warm
+
+        warm()  # compile (or load) once here: the forked workers inherit the kernels instead of compiling them side by side
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
     try:
         yield pool, workers, f"{workers} local worker process{'es' if workers != 1 else ''}"
     except BaseException:

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import os
 from pathlib import Path
 
 from dualarm.errors import DualArmError
-from dualarm.study.executors import check_scheduler, executor, security as make_security
+from dualarm.study.executors import check_scheduler, executor as make_executor, security as make_security
 from dualarm.study.spec import SweepSpec, load_sweep
 from dualarm.study.store import SweepDir, build_table
 from dualarm.study.summary import summarise
@@ -42,6 +43,7 @@ def sweep(
     scheduler=None,
     max_runs: int | None = None,
     *,
+    executor=None,
     security=None,
     tls_ca_file: str | None = None,
     tls_cert: str | None = None,
@@ -56,7 +58,8 @@ def sweep(
     ``scheduler``: a Dask scheduler's address (``tcp://`` or ``tls://``, with
     ``security`` or the three TLS files) or a ``distributed.Client``;
     ``max_runs``: run at most this many of the missing runs (the rest on a
-    later call).  Rerunning into the same directory runs only what is
+    later call); ``executor``: any :class:`concurrent.futures.Executor`
+    of your own instead (e.g. a pool already warm).  Rerunning into the same directory runs only what is
     missing (see :mod:`dualarm.study.store`).  Raises
     :class:`~dualarm.errors.ConfigError` before any run for bad input, and
     :class:`SweepIncomplete` if runs were lost to a dead worker (rerun to
@@ -90,7 +93,11 @@ def sweep(
     lost: BaseException | None = None
     try:
         if todo:
-            with executor(workers, scheduler, sec) as (ex, slots, where), _progress(progress, len(todo), 0) as bar:
+            where_to = (
+                contextlib.nullcontext((executor, getattr(executor, "_max_workers", None) or os.cpu_count() or 1, "the given executor"))
+                if executor is not None else make_executor(workers, scheduler, sec)
+            )
+            with where_to as (ex, slots, where), _progress(progress, len(todo), 0) as bar:
                 task_id = bar.add_task(f"{Path(spec.source).name} on {where}", total=len(todo), failed=0)
                 failed = 0
                 pending: dict = {}

@@ -1,7 +1,7 @@
 """The interactive HTML report of a run (and of a sweep): one self-contained file, offline, no server.
 
-``write_report(DIR)`` writes ``DIR/report.html`` for a run directory (or a
-sweep directory, :mod:`dualarm.report.html_sweep`).  The page carries
+``write_report(DIR)`` writes ``DIR/report.html`` for a run directory (a
+sweep directory is refused with one line, for now).  The page carries
 plotly's JavaScript inline (the partial bundle that holds what the page
 draws: ``gl3d`` for a run's 3D cell and time plots, ``cartesian`` for a
 sweep's heatmaps and histograms; about a third of the full bundle each), its
@@ -205,7 +205,7 @@ def run_report_html(path, cell=None) -> str:
         + ("<ul class=\"warnings\">" + "".join(f"<li>{esc(w)}</li>" for w in warnings) + "</ul>" if warnings else "")
         + "</div>"
         f'<div class="card"><h2>Events</h2>{_events_html(events(run))}</div>'
-        f'<div class="card"><h2>Summary</h2>{table}</div>'
+        f'<div class="card summary"><h2>Summary</h2>{table}</div>'
         + (
             '<div class="card"><h2>The paper\'s claims, our numbers</h2><table><tbody>'
             + "".join(f'<tr><td>{esc(c)}<br><span class="note">ours: {esc(v)}</span></td>'
@@ -272,11 +272,9 @@ def write_report(path, *, check_marker: bool = True) -> Path:
     if check_marker and not (p / MARKER).is_file():
         raise ConfigError(f"{path}: not a dualarm result directory (no {MARKER})", "DIR", prefix=False)
     if is_sweep_dir(p):
-        from dualarm.report.html_sweep import sweep_report_html
-
-        text = sweep_report_html(p)
-    else:
-        text = run_report_html(p)
+        raise ConfigError(f"{path}: a sweep directory; its HTML report is not written yet (reports of runs only)",
+                          "DIR", prefix=False)
+    text = run_report_html(p)
     return write_text_atomic(p / REPORT_FILE, text)
 
 

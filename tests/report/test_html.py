@@ -51,6 +51,10 @@ def test_messages_in_metrics_are_escaped(short_run_dir, tmp_path):
     assert evil not in text
     assert text.count("&lt;img src=x onerror=&quot;alert(1)&quot;&gt;") == 3  # the warning, the banner, the event
     assert "The run failed." in text and 'data-t="0.200000"' in text
+    # faults and supervisor transitions from events.json are listed at their instants, escaped
+    (d / "events.json").write_text(json.dumps([{"t_s": 0.125, "kind": "fault start", "detail": evil, "controller": "dmc"}]))
+    text = run_report_html(d)
+    assert 'data-t="0.125000"' in text and "dmc: fault start (&lt;img src=x onerror=&quot;alert(1)&quot;&gt;)" in text
 
 
 def test_json_script_cannot_close_its_element():

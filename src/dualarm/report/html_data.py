@@ -73,6 +73,8 @@ class RunDir:
     scenario: dict
     series: dict[str, np.ndarray]
     marker: dict = field(default_factory=dict)
+    #: faults and supervisor transitions (``events.json``, where the run wrote one): [{t_s, kind, detail, controller}]
+    events: list = field(default_factory=list)
 
     @property
     def controllers(self) -> list[str]:
@@ -128,7 +130,14 @@ def read_run_dir(path) -> RunDir:
             marker = json.loads((p / MARKER).read_text(encoding="utf-8"))
         except (OSError, ValueError):
             marker = {}
-    return RunDir(p, metrics, scenario, series, marker if isinstance(marker, dict) else {})
+    events = []
+    if (p / "events.json").is_file():
+        try:
+            events = json.loads((p / "events.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"{p / 'events.json'}: cannot be read ({exc})", "DIR", prefix=False) from None
+    return RunDir(p, metrics, scenario, series, marker if isinstance(marker, dict) else {},
+                  events if isinstance(events, list) else [])
 
 
 def build_cell_of(run: RunDir):

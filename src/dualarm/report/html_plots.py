@@ -10,6 +10,7 @@ errors in mm or paper units, orientation in deg, speeds in m/s and rad/s.
 from __future__ import annotations
 
 import html
+import math
 
 import numpy as np
 
@@ -230,6 +231,12 @@ def events(run: RunDir) -> list[dict]:
             k = int(np.argmax(ea))
             out.append({"t": float(t[k]), "text": f"{name}: peak {label} after the transient, {scale * e[k]:.4g} {unit}",
                         "kind": "peak"})
+    # faults and supervisor transitions, where the run wrote them (events.json: [{t_s, kind, detail, controller}])
+    for ev in run.events:
+        if isinstance(ev, dict) and isinstance(ev.get("t_s"), (int, float)) and math.isfinite(ev["t_s"]):
+            who = f"{ev['controller']}: " if ev.get("controller") else ""
+            detail = f" ({ev['detail']})" if ev.get("detail") else ""
+            out.append({"t": float(ev["t_s"]), "text": f"{who}{ev.get('kind', 'event')}{detail}", "kind": "info"})
     out.sort(key=lambda ev: ev["t"])
     return out
 

@@ -129,13 +129,14 @@ def write_sweep_figures(table, spec, out_dir) -> list[str]:
             grids.append(g)
         finite = [g[np.isfinite(g)] for g in grids]
         vmax = max((float(f.max()) for f in finite if f.size), default=1.0)
-        fig, axs = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1.0, 4.2), squeeze=False)
-        for ax, (name, _, _), g in zip(axs[0], panels, grids):
+        fig, axs = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1.5, 4.4), squeeze=False, layout="constrained")
+        for n_ax, (ax, (name, _, _), g) in enumerate(zip(axs[0], panels, grids)):
             im = ax.imshow(g, origin="lower", aspect="auto", cmap="viridis", vmin=0, vmax=vmax)
             ax.set_xticks(range(len(xa)), [f"{a:g}" for a in xa])
             ax.set_yticks(range(len(xb)), [f"{b:g}" for b in xb])
             ax.set_xlabel(ka)
-            ax.set_ylabel(kb)
+            if n_ax == 0:
+                ax.set_ylabel(kb)
             ax.set_title(name, fontsize=10)
             for i in range(len(xb)):
                 for j in range(len(xa)):
@@ -158,7 +159,11 @@ def write_sweep_figures(table, spec, out_dir) -> list[str]:
         allv = np.concatenate([y[m][np.isfinite(y[m])] for _, m, y, _ in series])
         if allv.size:
             hi = float(allv.max()) * 1.05 or 1.0
-            bins = np.linspace(0.0, hi, 50)
+            lo = float(allv.min())
+            log = lo > 0 and hi / lo > 20  # distributions an order of magnitude apart: a log axis shows both
+            bins = np.geomspace(lo * 0.9, hi, 60) if log else np.linspace(0.0, hi, 50)
+            if log:
+                ax.set_xscale("log")
             for name, mask, y, color in series:
                 v = y[mask]
                 v = v[np.isfinite(v)]

@@ -30,6 +30,9 @@ RUN_FILES = (
     "fig7_error.png     tracking error with the paper's band",
     "fig8_limits.png    command and joint speeds against their limits, orientation error",
     "fig9_seam_error.png  (seams) torch-to-seam position and orientation error",
+    "fig10_faults.png   (faults, supervisor) torch-to-seam error with the fault windows and supervisor states",
+    "events.json        (faults, supervisor) [{t_s, kind, detail, controller}]: fault starts and ends, supervisor "
+    "transitions with their reasons, rejected frames per second",
     f"{MARKER}     marks the directory as dualarm's (version, command), so a later run may replace it",
 )
 
@@ -91,6 +94,9 @@ def write_outputs(result, out: ResultDir, figures: bool, report: bool = False) -
         (tmp / "scenario.json").write_text(result.scenario.model_dump_json(indent=2) + "\n", encoding="utf-8")
         if result.scenario.outputs.timeseries:
             write_timeseries(result, tmp / "timeseries.csv")
+        events = [dict(e, controller=name) for name, r in result.runs.items() for e in getattr(r, "events", [])]
+        if any(getattr(r, "supervisor_state", None) is not None for r in result.runs.values()):  # faults, the supervisor
+            (tmp / "events.json").write_text(json.dumps(events, indent=1) + "\n", encoding="utf-8")
         if figures and result.scenario.outputs.figures:
             from dualarm.report.figures import write_figures
 
@@ -135,6 +141,10 @@ def run(args) -> int:
         Console(width=max(100, shutil.get_terminal_size().columns)).print(summary_table(result.metrics))
         line = placement_line(result.metrics)
         if line:
+            print(line)
+        from dualarm.report.summary import state_history_lines
+
+        for line in state_history_lines(result.metrics):
             print(line)
     warnings = list(result.metrics.get("warnings", [])) + problems
     for w in warnings:

@@ -33,25 +33,44 @@ from dualarm.coordination.frames import exp_so3_into
 from dualarm.errors import ConfigError
 
 #: slots of a sensor's count array (int64): acquisitions, dropped (random and
-#: non-finite), out of range, non-finite (of dropped)
-ACQUIRED, DROPPED, OUT_OF_RANGE, NON_FINITE = 0, 1, 2, 3
-N_COUNTS = 4
+#: non-finite), out of range, non-finite (of dropped); injected faults: frames
+#: lost to a blackout, frames a frozen laser repeated
+ACQUIRED, DROPPED, OUT_OF_RANGE, NON_FINITE, BLACKED_OUT, FROZEN = 0, 1, 2, 3, 4, 5
+N_COUNTS = 6
+#: a frame's fault mode (fault injection, by sample): none, blackout (nothing
+#: delivered), freeze (the last delivered frame again, with a fresh timestamp)
+MODE_NONE, MODE_BLACKOUT, MODE_FREEZE = 0, 1, 2
+#: the last delivered frame, for a frozen laser: position (3), rotation (9, row-major), one if there is one
+LAST_SIZE = 13
 
 
 @njit(cache=True, nogil=True)
-def laser_frame(Ts, p_w, R_w, with_rotation, max_range_m, rot_std_rad, noise, rot_noise, drop, fault, counts,
+def laser_frame(Ts, p_w, R_w, with_rotation, max_range_m, rot_std_rad, noise, rot_noise, drop, fault, mode, last, counts,
                 pos_out, rot_out, R_tmp):  # pragma: no cover - compiled
     """One acquisition: the target at ``p_w`` (orientation ``R_w``) seen from the sensor pose ``Ts`` (4x4), world, m.
 
     ``noise`` (3,) m and ``rot_noise`` (3,) rad are this acquisition's
     draws, ``drop`` its dropout, ``fault`` (3,) m an offset added after the
-    noise (fault injection).  Writes the measured position in the sensor
+    noise (fault injection), ``mode`` the injected fault mode (MODE_NONE,
+    MODE_BLACKOUT: nothing, MODE_FREEZE: the last delivered frame, kept in
+    ``last`` (LAST_SIZE,), again).  Writes the measured position in the sensor
     frame to ``pos_out`` and, with ``with_rotation``, the relative
     orientation to ``rot_out`` (``R_tmp``: 3x3 scratch); counts into
     ``counts`` (see ACQUIRED ...).  Returns True when the frame is
     delivered: in range, not dropped, finite (a NaN or inf drops it).
     """
     counts[ACQUIRED] += 1
+    if mode == MODE_BLACKOUT:
+        counts[BLACKED_OUT] += 1
+        return False
+    if mode == MODE_FREEZE and last[12] != 0.0:
+        counts[FROZEN] += 1
+        for c in range(3):
+            pos_out[c] = last[c]
+        for i in range(3):
+            for j in range(3):
+                rot_out[i, j] = last[3 + 3 * i + j]
+        return True
     v0, v1, v2 = p_w[0] - Ts[0, 3], p_w[1] - Ts[1, 3], p_w[2] - Ts[2, 3]
     r0 = Ts[0, 0] * v0 + Ts[1, 0] * v1 + Ts[2, 0] * v2
     r1 = Ts[0, 1] * v0 + Ts[1, 1] * v1 + Ts[2, 1] * v2
@@ -84,6 +103,13 @@ def laser_frame(Ts, p_w, R_w, with_rotation, max_range_m, rot_std_rad, noise, ro
         counts[NON_FINITE] += 1
         counts[DROPPED] += 1
         return False
+    for c in range(3):
+        last[c] = pos_out[c]
+    if with_rotation:
+        for i in range(3):
+            for j in range(3):
+                last[3 + 3 * i + j] = rot_out[i, j]
+    last[12] = 1.0
     return True
 
 
@@ -151,6 +177,7 @@ class LaserSensor:
         self.mount = np.asarray(config.mount, dtype=float)
         self.seed = seed
         self._faults: dict[int, np.ndarray] = {}  # sample -> position offset (m), see set_frame_faults
+        self._modes: dict[int, int] = {}  # sample -> MODE_BLACKOUT or MODE_FREEZE, see set_frame_modes
         self.reset()
 
     def reset(self) -> None:
@@ -158,6 +185,7 @@ class LaserSensor:
         self._rng = np.random.default_rng(self.seed)
         self._queue: deque[tuple[int, Measurement]] = deque()
         self._counts = np.zeros(N_COUNTS, dtype=np.int64)
+        self._last = np.zeros(LAST_SIZE)
 
     @property
     def counts(self) -> np.ndarray:
@@ -183,6 +211,41 @@ class LaserSensor:
     def non_finite(self) -> int:
         """Of :attr:`dropped`: frames with a NaN or inf."""
         return int(self._counts[NON_FINITE])
+
+    @property
+    def blacked_out(self) -> int:
+        """Acquisitions lost to an injected blackout."""
+        return int(self._counts[BLACKED_OUT])
+
+    @property
+    def frozen(self) -> int:
+        """Acquisitions an injected freeze answered with the last frame again."""
+        return int(self._counts[FROZEN])
+
+    @property
+    def last_frame(self) -> np.ndarray:
+        """The last delivered frame as :func:`laser_frame` keeps it (LAST_SIZE,): position, rotation, flag."""
+        return self._last
+
+    def set_frame_modes(self, modes) -> None:
+        """Blackouts and freezes by sample, for fault injection: ``{k: "blackout" | "freeze"}``; ``None`` removes them."""
+        names = {"blackout": MODE_BLACKOUT, "freeze": MODE_FREEZE}
+        out = {}
+        for k, v in dict(modes or {}).items():
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+                raise ConfigError(f"sample must be an integer >= 0, got {k!r}", "frame_modes")
+            if v not in names:
+                raise ConfigError(f"sample {k}: mode must be 'blackout' or 'freeze', got {v!r}", "frame_modes")
+            out[int(k)] = names[v]
+        self._modes = out
+
+    def frame_modes(self, n: int) -> np.ndarray:
+        """The frame modes as an (n,) int64 array by sample (MODE_NONE where none), for the closed loop."""
+        m = np.zeros(n, dtype=np.int64)
+        for k, v in self._modes.items():
+            if k < n:
+                m[k] = v
+        return m
 
     def set_frame_faults(self, faults) -> None:
         """Corrupt chosen frames, for fault injection: ``{k: (dx, dy, dz)}`` in m.
@@ -256,7 +319,8 @@ class LaserSensor:
         ok = laser_frame(
             np.ascontiguousarray(T_w_sensor, dtype=float), np.ascontiguousarray(p_w_target, dtype=float), R_w, with_rot,
             float(cfg.max_range_m), float(cfg.orientation_noise_std_rad), noise, rot_noise, bool(drop),
-            np.zeros(3) if fault is None else fault, self._counts, pos, rot, np.empty((3, 3)),
+            np.zeros(3) if fault is None else fault, self._modes.get(k, MODE_NONE), self._last, self._counts, pos, rot,
+            np.empty((3, 3)),
         )
         if ok:
             self._queue.append((k + self.latency_samples, Measurement(k, pos, rot if with_rot else None)))
@@ -270,7 +334,7 @@ class LaserSensor:
         return newest
 
 
-__all__ = ["LaserSensor", "Measurement", "SensorConfig", "laser_frame"]
+__all__ = ["LaserSensor", "MODE_BLACKOUT", "MODE_FREEZE", "MODE_NONE", "Measurement", "SensorConfig", "laser_frame"]
 
 # the kernels above call frames' kernels: a change there must recompile them
 drop_stale(laser_frame, __file__, ["coordination/frames.py"])

@@ -22,6 +22,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from dualarm.report.figures_beyond import draw_fig8_limits, draw_fig9_seam_error, fig8_limits, fig9_seam_error
+from dualarm.report.figures_faults import draw_fig10_faults, fig10_faults, supervised_runs
 from dualarm.report.plotting import (
     AXES,
     C_DMC,
@@ -56,6 +57,7 @@ FIGURE_FILES = {
     "fig7_error": "fig7_error.png",
     "fig8_limits": "fig8_limits.png",
     "fig9_seam_error": "fig9_seam_error.png",
+    "fig10_faults": "fig10_faults.png",
 }
 
 # --------------------------------------------------------------------------- fig. 4
@@ -385,6 +387,8 @@ def write_figures(result, out_dir) -> dict[str, Path]:
     }
     if getattr(getattr(result, "cell", None), "seam_s_m", None) is not None:
         funcs["fig9_seam_error"] = fig9_seam_error
+    if supervised_runs(result):  # faults and the safety supervisor
+        funcs["fig10_faults"] = fig10_faults
     return {name: f(result, out / FIGURE_FILES[name]) for name, f in funcs.items()}
 
 
@@ -395,6 +399,7 @@ DRAW = {
     "fig7_error": draw_fig7_error,
     "fig8_limits": draw_fig8_limits,
     "fig9_seam_error": draw_fig9_seam_error,
+    "fig10_faults": draw_fig10_faults,
 }
 
 

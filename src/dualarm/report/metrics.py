@@ -144,6 +144,10 @@ def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
         out["one_step_prediction_error_mm"] = {
             "rms": float(np.sqrt(np.mean(np.sum(pred[after[1:]] ** 2, axis=1)))) * 1e3,
         }
+    if getattr(run, "supervisor_state", None) is not None and scenario is not None:  # faults and the safety supervisor
+        from dualarm.sim.faults import fault_metrics
+
+        out["supervisor"] = fault_metrics(scenario, run, float(scenario.timing.period_s))
     return out
 
 
@@ -174,6 +178,9 @@ def compute_metrics(result) -> dict:
     if failures:
         out["error"] = failures[0]["error"]
     out["warnings"] = run_warnings(result, controllers, tr)
+    from dualarm.sim.faults import stop_warnings
+
+    out["warnings"] += stop_warnings(controllers)
     placement = getattr(getattr(result, "cell", None), "placement", None)
     if isinstance(placement, dict) and placement.get("mode") == "auto":  # where the slave's base was put (frames.placement)
         out["placement"] = placement

@@ -73,3 +73,17 @@ def summary_table(metrics: dict) -> Table:
         t.add_row("", "|rel|", _fmt(rel["rms"]), _fmt(rel["max"], ".5f"), _fmt(m["relative_position_error_mm"]["max"], ".3f"), "", "")
         _tail_rows(t, m, 7, mm=False)
     return t
+
+
+def state_history_lines(metrics: dict) -> list[str]:
+    """The safety supervisor's state history, one line per transition and controller (none for an unsupervised run)."""
+    out = []
+    for name, m in metrics.get("controllers", {}).items():
+        sup = m.get("supervisor")
+        if not sup:
+            continue
+        out.append(f"{name} supervisor: {sup['protective_stops']} protective stop(s); "
+                   + ", ".join(f"{k} {v:.3f} s" for k, v in sup["time_in_state_s"].items()))
+        for tr in sup["transitions"]:
+            out.append(f"  t = {tr['t_s']:8.3f} s  {tr['from']} -> {tr['to']}" + (f": {tr['reason']}" if tr["reason"] else ""))
+    return out

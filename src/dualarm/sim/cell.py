@@ -399,6 +399,9 @@ def build_cell(sc: Scenario) -> Cell:
                 q_s_home = slave.ik(T_start, q_s_home, explain=False)
             except UnreachableTarget:
                 raise _reach_error("the slave", slave, T_start, q_s_home, "its start", "path.start", hint) from None
+    from dualarm.sim.faults import check_faults
+
+    check_faults(sc, K, T)  # every fault inside the run
     sn = sc.sensor
     sensor = SensorConfig(
         rate_hz=sn.rate_hz,

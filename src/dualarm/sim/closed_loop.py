@@ -36,9 +36,11 @@ from dualarm.control._kernels import HEADER, time_major
 from dualarm.coordination.estimator import MasterEndEstimator
 from dualarm.coordination.frames import rotation_angle
 from dualarm.coordination.sensor import LaserSensor
+from dualarm.coordination.supervisor import F_FROZEN, F_GATED, F_REACQUIRED, supervisor_settings
 from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
 from dualarm.sim import loop
 from dualarm.sim.cell import Cell, build_cell
+from dualarm.sim.faults import faulted_cell, laser_fault_arrays, supervisor_events
 from dualarm.sim.identify import identify_step_response
 from dualarm.sim.result import ControllerRun, SimResult
 from dualarm.task.scenario import parse_controller
@@ -176,6 +178,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     run's ``failure`` says where and why).
     """
     use = _engine(engine, controller)
+    cell = faulted_cell(cell)  # the master's faults (a slip, a stop) change what the master does
     K, T = cell.samples, cell.period_s
     P = cell.scenario.dmc.P
     pose = outputs == "pose"
@@ -184,7 +187,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     sn = cell.scenario.sensor
     estimator = MasterEndEstimator(sn.compensate_latency, sn.deviation_filter_hz or None, T, sn.deviation_filter_order)
     try:
-        pl, st, rc = loop.prepare(cell, outputs, sensor, estimator)
+        pl, st, rc = loop.prepare(cell, outputs, sensor, estimator, supervision(cell, sensor))
     except NotImplementedError as exc:  # an arm the compiled kinematics do not handle
         raise ConfigError(str(exc), "robot") from None
     y0 = loop.output_now(pl, st)
@@ -253,6 +256,11 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         "out_of_range": sensor.out_of_range,
         "estimator_updates": estimator.updates,
     }
+    supervised = cell.scenario.supervised
+    if supervised:
+        sensor_stats.update(blacked_out=sensor.blacked_out, frozen=sensor.frozen,
+                            gated=int(np.sum(rc.frame_flag == F_GATED)), frozen_rejected=int(np.sum(rc.frame_flag == F_FROZEN)),
+                            reacquired=int(np.sum(rc.frame_flag == F_REACQUIRED)))
     extra = {}
     if isinstance(controller, QDMC):
         extra = {"qp_solves": controller.solves, "qp_fallbacks": controller.fallbacks}
@@ -282,7 +290,23 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         failure=failed,
         R_actual=rc.R_actual[:m],
         R_desired=rc.R_desired[:m],
+        supervisor_state=rc.sup_state[:m].copy() if supervised else None,
+        supervisor_reason=rc.sup_reason[:m].copy() if supervised else None,
+        frame_flag=rc.frame_flag[:m].copy() if supervised else None,
+        events=supervisor_events(cell.scenario, np.arange(m) * T, rc.sup_state[:m], rc.sup_reason[:m], rc.frame_flag[:m])
+        if supervised else [],
     )
+
+
+def supervision(cell: Cell, sensor: LaserSensor):
+    """The loop's supervisor arrays (see :func:`dualarm.sim.loop.prepare`), or None when the scenario is not supervised."""
+    sc = cell.scenario
+    if not sc.supervised:
+        return None
+    n = cell.samples + 1
+    mode, off, lat = laser_fault_arrays(sc, n, cell.period_s, sensor.latency_samples)
+    cfg = supervisor_settings(sc.supervisor, cell.period_s, sensor.latency_samples, sensor.every, cell.sensor.noise_std_m)
+    return cfg, mode, off + sensor.frame_fault_offsets(n), lat
 
 
 def failure_report(exc: UnreachableTarget, name: str, command: np.ndarray, cell: Cell) -> dict:

@@ -57,6 +57,10 @@ from dualarm.control.pid import pid_step
 from dualarm.coordination.estimator import DEV, DEV_R, deviation_at_into, estimator_state, estimator_step
 from dualarm.coordination.frames import exp_so3_into, log_so3_into, mul3_into, mul3t_into, mul4_into, to_task_into
 from dualarm.coordination.sensor import ACQUIRED, laser_frame
+from dualarm.coordination.supervisor import (  # the supervisor region (see observe, actuate)
+    F_NONE, F_REACQUIRED, F_USED, PROTECTIVE_STOP, R_IK, S_STATE, SUP_SIZE, TRACKING, brake_step, deliver_newest, enter_stop,
+    hold_forecast_into, screen_frame, supervise, supervisor_settings, supervisor_state,
+)
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into
 from dualarm.robot.servo import servo_step
 
@@ -82,8 +86,10 @@ Plan = namedtuple(
         "T_w_task", "R0", "mount",  # task frame, the tool's home orientation, the sensor on the tool
         "noise", "rot_noise", "drop", "fault",  # the laser's draws by acquisition, its faults by sample
         "est_cfg",  # the estimator's settings (MasterEndEstimator.settings)
-        "cfg_i",  # [every, latency_samples, P, pose (0/1)]
+        "cfg_i",  # [every, latency_samples, P, pose (0/1), supervised (0/1)]
         "cfg_f",  # [period_s, max_range_m, orientation_noise_std_rad]
+        # the supervisor region: the laser's fault modes by sample, latency by acquisition (samples), the supervisor's settings
+        "laser_mode", "lat_acq", "sup_cfg",
     ],
 )
 #: what changes during a run
@@ -97,6 +103,7 @@ State = namedtuple(
         "est",  # the estimator's state
         "y", "ref", "u", "q_new",  # controller input and output, the IK's solution
         "fail", "steps",  # why a run stopped; controller steps taken
+        "laser_last", "sup",  # the supervisor region: the laser's last frame (a frozen laser repeats it), the supervisor's state
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -105,6 +112,7 @@ Record = namedtuple(
     [
         "reference", "actual", "predicted", "command", "master_actual", "deviation",
         "R_actual", "R_desired", "q_m", "q_s", "q_s_cmd", "step_time",
+        "sup_state", "sup_reason", "frame_flag",  # the supervisor region: state, transition reason, frame screening (int8)
     ],
 )
 
@@ -178,18 +186,24 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
 
     At the last sample (k = K) it only records, and repeats the last command.
     """
+    # the arrays out of the tuples once (each access of a tuple's field would count a reference)
+    T_st, T_me, T_des, R_a, R_b, dev_R, v3 = st.T_st, st.T_me, st.T_des, st.R_a, st.R_b, st.dev_R, st.v3
+    y, ref, est, fail, counts = st.y, st.ref, st.est, st.fail, st.counts
+    sensor_hist, m_valid, m_pos, m_rot = st.sensor_hist, st.m_valid, st.m_pos, st.m_rot
+    p_me_plan, R_st_plan, off_plan, R0, Tw = pl.p_me_plan, pl.R_st_plan, pl.off_plan, pl.R0, pl.T_w_task
     K = rc.reference.shape[0] - 1
-    every, lat, P = pl.cfg_i[0], pl.cfg_i[1], pl.cfg_i[2]
-    pose = pl.cfg_i[3] != 0
+    cfg_i = pl.cfg_i
+    every, lat, P = cfg_i[0], cfg_i[1], cfg_i[2]
+    pose = cfg_i[3] != 0
     T = pl.cfg_f[0]
-    Tw = pl.T_w_task
-    T_st, T_me, T_des = st.T_st, st.T_me, st.T_des
     measure(pl, st)
     fk_into(pl.m_consts, pl.m_jtype, st.q_m, T_me)
+    dist = pl.dist
     for c in range(3):
-        T_me[c, 3] += pl.dist[k, c]  # what the plan does not know (vibration, drift)
+        T_me[c, 3] += dist[k, c]  # what the plan does not know (vibration, drift)
+    actual = rc.actual
     for c in range(3):
-        rc.actual[k, c] = st.y[c]
+        actual[k, c] = y[c]
     rc.q_s[k] = st.q_s
     rc.q_m[k] = st.q_m
     mul4_into(T_me, pl.T_me_st_path[k], T_des)
@@ -197,50 +211,78 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     rc.R_actual[k] = T_st[:3, :3]
     rc.R_desired[k] = T_des[:3, :3]
     to_task_into(T_me[:3, 3], Tw, rc.master_actual[k], 0)
-    mul4_into(T_st, pl.mount, st.sensor_hist[k])
+    Ts = sensor_hist[k]
+    mul4_into(T_st, pl.mount, Ts)
     # the laser looks at the master's end
     if k % every == 0:
-        ai = st.counts[ACQUIRED]
-        st.m_valid[k] = laser_frame(
-            st.sensor_hist[k], T_me[:3, 3], T_me[:3, :3], True, pl.cfg_f[1], pl.cfg_f[2],
-            pl.noise[ai], pl.rot_noise[ai], pl.drop[ai], pl.fault[k], st.counts, st.m_pos[k], st.m_rot[k], st.R_a,
+        ai = counts[ACQUIRED]
+        m_valid[k] = laser_frame(
+            Ts, T_me[:3, 3], T_me[:3, :3], True, pl.cfg_f[1], pl.cfg_f[2],
+            pl.noise[ai], pl.rot_noise[ai], pl.drop[ai], pl.fault[k], pl.laser_mode[k], st.laser_last, counts,
+            m_pos[k], m_rot[k], R_a,
         )
     # the measurement acquired lat samples ago is delivered now
     ja = k - lat
-    delivered = ja >= 0 and st.m_valid[ja]
+    delivered = ja >= 0 and m_valid[ja]
+    # ---- supervisor region: delivery with the faults' latencies, gating, a frozen laser
+    supervised = cfg_i[4] != 0
+    if supervised:
+        ja, delivered = deliver_newest(st.sup, k, m_valid, pl.lat_acq)
+        flag = F_NONE
+        if delivered:
+            js = ja if pl.est_cfg[0] != 0.0 else k
+            flag = screen_frame(st.sup, pl.sup_cfg, est, k, ja, m_pos[ja], sensor_hist[js], p_me_plan[js], v3)
+            delivered = flag == F_USED or flag == F_REACQUIRED
+        rc.frame_flag[k] = flag
+    # ---- end of the supervisor region
     ja_i = max(ja, 0)
     j = ja_i if pl.est_cfg[0] != 0.0 else k
-    estimator_step(st.est, pl.est_cfg, k, delivered, ja_i, st.m_pos[ja_i], st.m_rot[ja_i], True, st.sensor_hist[j],
-                   pl.p_me_plan[j], pl.R_me_plan[j], True, st.R_a)
-    est = st.est
-    dev_R = st.dev_R
+    estimator_step(est, pl.est_cfg, k, delivered, ja_i, m_pos[ja_i], m_rot[ja_i], True, sensor_hist[j],
+                   p_me_plan[j], pl.R_me_plan[j], True, R_a)
+    # ---- supervisor region: the state machine on the estimator's data age
+    hold = False
+    stop = False
+    if supervised:
+        sup = st.sup
+        rc.sup_reason[k] = supervise(sup, pl.sup_cfg, est)
+        rc.sup_state[k] = int(sup[S_STATE])
+        hold = sup[S_STATE] != TRACKING
+        stop = sup[S_STATE] == PROTECTIVE_STOP
+    # ---- end of the supervisor region
     for r in range(3):
         for c in range(3):
             dev_R[r, c] = est[DEV_R + 3 * r + c]
+    deviation = rc.deviation
     for c in range(3):
-        rc.deviation[k, c] = Tw[0, c] * est[DEV] + Tw[1, c] * est[DEV + 1] + Tw[2, c] * est[DEV + 2]
+        deviation[k, c] = Tw[0, c] * est[DEV] + Tw[1, c] * est[DEV + 1] + Tw[2, c] * est[DEV + 2]
     if k == K:
         rc.command[k] = rc.command[k - 1]
         rc.q_s_cmd[k] = rc.q_s_cmd[k - 1]
         return OK
     # reference over the horizon: the deviation applied to the master plan, through T_me_st
-    v3, ref, off_plan = st.v3, st.ref, pl.off_plan
     for i in range(P):
         kk = k + 1 + i
-        deviation_at_into(est, (i + 1) * T, v3, 0)
+        if hold:  # supervisor region: the forecast decays toward the plan while the data is stale
+            hold_forecast_into(st.sup, pl.sup_cfg, est, (i + 1) * T, v3)
+        else:
+            deviation_at_into(est, (i + 1) * T, v3, 0)
         for c in range(3):
             off = off_plan[kk, 0] * dev_R[c, 0] + off_plan[kk, 1] * dev_R[c, 1] + off_plan[kk, 2] * dev_R[c, 2]
-            v3[c] = pl.p_me_plan[kk, c] + v3[c] + off
+            v3[c] = p_me_plan[kk, c] + v3[c] + off
         to_task_into(v3, Tw, ref[i], 0)
         if pose:
-            mul3_into(dev_R, pl.R_st_plan[kk], st.R_a)
-            mul3t_into(st.R_a, pl.R0, st.R_b)
-            log_so3_into(st.R_b, v3)
+            mul3_into(dev_R, R_st_plan[kk], R_a)
+            mul3t_into(R_a, R0, R_b)
+            log_so3_into(R_b, v3)
             for c in range(3):
                 ref[i, 3 + c] = v3[0] * Tw[0, c] + v3[1] * Tw[1, c] + v3[2] * Tw[2, c]
+    if stop:  # supervisor region: in a protective stop the controller is asked to stay where the slave is
+        for i in range(P):
+            for c in range(y.shape[0]):
+                ref[i, c] = y[c]
     # no NaN or inf reaches a controller
-    if _first_non_finite(st.y, ref, st.fail):
-        st.fail[0] = k
+    if _first_non_finite(y, ref, fail):
+        fail[0] = k
         return BAD_MEASUREMENT
     return OK
 
@@ -250,33 +292,51 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
     """Sample k from the command st.u on: the commanded pose, the slave's IK, both arms' servos; returns OK or IK_FAILED."""
     pose = pl.cfg_i[3] != 0
     T = pl.cfg_f[0]
-    Tw = pl.T_w_task
-    u = st.u
+    Tw, R0 = pl.T_w_task, pl.R0
+    u, T_cmd, R_a, R_b, v3, fail, q_s, q_new = st.u, st.T_cmd, st.R_a, st.R_b, st.v3, st.fail, st.q_s, st.q_new
+    phi, gam, vmax, amax, limited = pl.phi, pl.gam, pl.vmax, pl.amax, st.limited
+    command = rc.command
     for c in range(u.shape[0]):
-        rc.command[k, c] = u[c]
-    T_cmd = st.T_cmd
+        command[k, c] = u[c]
     if pose:
-        v3 = st.v3
         for c in range(3):
             v3[c] = Tw[c, 0] * u[3] + Tw[c, 1] * u[4] + Tw[c, 2] * u[5]
-        exp_so3_into(v3[0], v3[1], v3[2], st.R_a)
-        mul3_into(st.R_a, pl.R0, st.R_b)
+        exp_so3_into(v3[0], v3[1], v3[2], R_a)
+        mul3_into(R_a, R0, R_b)
     else:
-        mul3_into(st.dev_R, pl.R_st_plan[k + 1], st.R_b)  # the desired orientation of the next sample, open loop
-    T_cmd[:3, :3] = st.R_b
+        mul3_into(st.dev_R, pl.R_st_plan[k + 1], R_b)  # the desired orientation of the next sample, open loop
+    T_cmd[:3, :3] = R_b
     for c in range(3):
         T_cmd[c, 3] = u[0] * Tw[c, 0] + u[1] * Tw[c, 1] + u[2] * Tw[c, 2] + Tw[c, 3]
-    ok, res = arm_ik_into(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, st.q_s, IK_TOL, IK_ITERATIONS, st.q_new)
+    # ---- supervisor region: a protective stop brakes the slave's drives (the command is not used)
+    supervised = pl.cfg_i[4] != 0
+    if supervised and st.sup[S_STATE] == PROTECTIVE_STOP:
+        return _brake(k, pl, st, rc)
+    # ---- end of the supervisor region
+    ok, res = arm_ik_into(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, q_s, IK_TOL, IK_ITERATIONS, q_new)
+    if not ok and supervised:  # supervisor region: an unreachable command stops the slave for good
+        enter_stop(st.sup, R_IK)
+        return _brake(k, pl, st, rc)
     if not ok:
-        st.fail[0] = k + 1
-        st.fail[1] = res
-        st.fail[2] = T_cmd[0, 3]
-        st.fail[3] = T_cmd[1, 3]
-        st.fail[4] = T_cmd[2, 3]
+        fail[0] = k + 1
+        fail[1] = res
+        fail[2] = T_cmd[0, 3]
+        fail[3] = T_cmd[1, 3]
+        fail[4] = T_cmd[2, 3]
         return IK_FAILED
-    rc.q_s_cmd[k] = st.q_new
-    servo_step(st.q_s, st.qd_s, st.q_new, pl.phi, pl.gam, pl.vmax, pl.amax, T, st.limited)
-    servo_step(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, T, st.limited)
+    rc.q_s_cmd[k] = q_new
+    servo_step(q_s, st.qd_s, q_new, phi, gam, vmax, amax, T, limited)
+    servo_step(st.q_m, st.qd_m, pl.q_ff[k], phi, gam, vmax, amax, T, limited)
+    return OK
+
+
+@njit(cache=True, nogil=True)
+def _brake(k, pl, st, rc):  # pragma: no cover - compiled
+    """Supervisor region: the slave decelerates to rest (:func:`~dualarm.coordination.supervisor.brake_step`), the master goes on."""
+    q_s = st.q_s
+    brake_step(st.sup, q_s, st.qd_s, pl.amax, pl.s_qlim, pl.cfg_f[0])
+    rc.q_s_cmd[k] = q_s
+    servo_step(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[0], st.limited)
     return OK
 
 
@@ -394,14 +454,18 @@ def dmc_offsets(controller, P: int) -> np.ndarray:
                      controller.N, controller.nu, P], dtype=np.int64)
 
 
-def prepare(cell, outputs: str, sensor, estimator) -> tuple[Plan, State, Record]:
+def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, State, Record]:
     """The run's arrays: constants from the cell, a fresh state, empty records.
 
     ``sensor`` is the run's fresh, seeded :class:`~dualarm.coordination.sensor.LaserSensor`
     (its random numbers are drawn here, in the order :meth:`~LaserSensor.acquire`
     draws them; the run counts into its :attr:`~LaserSensor.counts`);
     ``estimator`` a fresh :class:`~dualarm.coordination.estimator.MasterEndEstimator`
-    (the run updates its :attr:`~MasterEndEstimator.state`).  Raises
+    (the run updates its :attr:`~MasterEndEstimator.state`).  ``faults``:
+    None (no supervisor), or (the supervisor's settings
+    (:func:`~dualarm.coordination.supervisor.supervisor_settings`), the
+    laser's fault mode (n,), offsets (n, 3) and latency by acquisition (n,),
+    see :func:`dualarm.sim.faults.laser_fault_arrays`).  Raises
     NotImplementedError for an arm the compiled kinematics do not handle.
     """
     from dualarm.robot._kin_kernels import kin_table
@@ -417,6 +481,10 @@ def prepare(cell, outputs: str, sensor, estimator) -> tuple[Plan, State, Record]
     noise, rot_noise, drop = sensor.draws(K // sensor.every + 1)
     cfg = sensor.config
     c = np.ascontiguousarray
+    if faults is None:
+        sup_cfg, mode, fault_off, lat_acq = np.zeros(1), sensor.frame_modes(n), sensor.frame_fault_offsets(n), np.zeros(1, dtype=np.int64)
+    else:
+        sup_cfg, mode, fault_off, lat_acq = faults
     pl = Plan(
         s_c, s_j, s_q, m_c, m_j, m_q,
         c(servo.phi), c(servo.gamma), c(servo.max_velocity, dtype=float), c(servo.max_acceleration, dtype=float),
@@ -425,10 +493,11 @@ def prepare(cell, outputs: str, sensor, estimator) -> tuple[Plan, State, Record]
         c(cell.T_me_st_path, dtype=float), c(cell.master_plan[:, :3, 3]), c(cell.master_plan[:, :3, :3]),
         c(cell.R_slave_tool, dtype=float), c(cell.offset_plan, dtype=float),
         c(cell.T_w_task, dtype=float), c(cell.R_home, dtype=float), c(sensor.mount, dtype=float),
-        c(noise), c(rot_noise), c(drop), c(sensor.frame_fault_offsets(n)),
+        c(noise), c(rot_noise), c(drop), c(fault_off, dtype=float),
         c(estimator.settings),
-        np.array([sensor.every, sensor.latency_samples, P, 1 if pose else 0], dtype=np.int64),
+        np.array([sensor.every, sensor.latency_samples, P, 1 if pose else 0, 0 if faults is None else 1], dtype=np.int64),
         np.array([T, cfg.max_range_m, cfg.orientation_noise_std_rad], dtype=float),
+        c(mode, dtype=np.int64), c(lat_acq, dtype=np.int64), c(sup_cfg, dtype=float),
     )
     st = State(
         np.array(cell.q_slave_home, dtype=float), np.zeros(6), np.array(cell.q_master_plan[0], dtype=float), np.zeros(6),
@@ -439,10 +508,12 @@ def prepare(cell, outputs: str, sensor, estimator) -> tuple[Plan, State, Record]
         estimator.state,
         np.zeros(ny), np.zeros((P, ny)), np.zeros(ny), np.zeros(6),
         np.zeros(5), np.zeros(1, dtype=np.int64),
+        sensor.last_frame, supervisor_state() if faults is not None else np.zeros(SUP_SIZE),
     )
     rc = Record(
         np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),
         np.zeros((n, 3, 3)), np.zeros((n, 3, 3)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros(K),
+        np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.int8),
     )
     return pl, st, rc
 
@@ -456,13 +527,13 @@ def output_now(pl: Plan, st: State) -> np.ndarray:
 __all__ = [
     "BAD_MEASUREMENT", "BAD_SHAPE", "DMC_KIND", "IK_FAILED", "OK", "PID_KIND", "Plan", "Record", "State",
     "actuate", "checked_command", "dmc_offsets", "dmc_record", "estimator_state", "observe", "output_now", "prepare",
-    "run_fused", "run_stepwise",
+    "run_fused", "run_stepwise", "supervisor_settings",
 ]
 
 # the kernels above call the stages' kernels in other files: a change there must recompile them
 drop_stale(
     observe,
     __file__,
-    ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/sensor.py",
-     "robot/_kin_kernels.py", "robot/servo.py"],
+    ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/sensor.py",
+     "coordination/supervisor.py", "robot/_kin_kernels.py", "robot/servo.py"],
 )

@@ -40,6 +40,15 @@ class ControllerRun:
     #: None, or why the run stopped early (the arrays then end at the failed sample):
     #: {"controller", "error", "sample", "time_s", "command_jump_mm", "cause"}
     failure: dict | None = None
+    #: the safety supervisor (None when the scenario is not supervised), per sample (int8):
+    #: state 0 tracking, 1 hold, 2 protective_stop (coordination.supervisor.STATE_NAMES);
+    #: reason of the transition at that sample, 0 where none (supervisor.REASONS);
+    #: frame_flag: 0 no frame delivered, 1 used, 2 rejected by the gate, 3 frozen, 4 used as a real step (reacquired)
+    supervisor_state: np.ndarray | None = None
+    supervisor_reason: np.ndarray | None = None
+    frame_flag: np.ndarray | None = None
+    #: events.json's list: {"t_s", "kind", "detail"} (fault_start, fault_end, supervisor, rejected_frames)
+    events: list = field(default_factory=list)
 
     @property
     def error(self) -> np.ndarray:

@@ -358,6 +358,96 @@ class LimitsSpec(_Model):
         return self
 
 
+#: fault kinds: the laser's (blackout ... freeze) and the master's (master_jump, master_stop)
+LASER_FAULTS = ("blackout", "latency_spike", "nan", "outliers", "freeze")
+MASTER_FAULTS = ("master_jump", "master_stop")
+#: the keys each kind takes besides kind and start_s (required ones first)
+FAULT_KEYS = {
+    "blackout": ("duration_s",),
+    "latency_spike": ("duration_s", "latency_ms"),
+    "nan": ("duration_s",),
+    "outliers": ("duration_s", "probability", "magnitude_mm"),
+    "freeze": ("duration_s",),
+    "master_jump": ("offset_mm",),
+    "master_stop": ("decel_s",),
+}
+_FAULT_REQUIRED = {**FAULT_KEYS, "master_stop": ()}
+
+
+class FaultSpec(_Model):
+    """One injected fault (a ``[[faults]]`` table); times in seconds from the run's start.
+
+    Laser faults act on the frames acquired in ``[start_s, start_s + duration_s)``:
+    ``blackout`` delivers nothing, ``latency_spike`` delivers them
+    ``latency_ms`` late, ``nan`` makes them non-finite, ``outliers`` moves
+    each one with chance ``probability`` by ``magnitude_mm`` in a random
+    direction (seeded by the scenario's seed), ``freeze`` repeats the last
+    frame with fresh timestamps.  Master faults: ``master_jump`` displaces
+    the workpiece by ``offset_mm`` (workpiece frame) from ``start_s`` on (a
+    slip in the gripper); ``master_stop`` decelerates the master along its
+    path to rest over ``decel_s`` (default: the seam's ramp, 0.1 s on the
+    paper path) and keeps it there.
+    """
+
+    kind: Literal["blackout", "latency_spike", "nan", "outliers", "freeze", "master_jump", "master_stop"]
+    start_s: Annotated[float, Field(ge=0)]
+    duration_s: PositiveFloat | None = None
+    latency_ms: PositiveFloat | None = None
+    probability: Annotated[float, Field(ge=0, le=1)] | None = None
+    magnitude_mm: PositiveFloat | None = None
+    offset_mm: Vec3 | None = None
+    decel_s: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _keys_of_kind(self):
+        allowed = FAULT_KEYS[self.kind]
+        for key in ("duration_s", "latency_ms", "probability", "magnitude_mm", "offset_mm", "decel_s"):
+            if getattr(self, key) is not None and key not in allowed:
+                raise ValueError(f"{key} does not apply to kind {self.kind!r} (it takes {', '.join(allowed)})")
+        for key in _FAULT_REQUIRED[self.kind]:
+            if getattr(self, key) is None:
+                raise ValueError(f"kind {self.kind!r} needs {key}")
+        return self
+
+    @property
+    def end_s(self) -> float:
+        """End of the fault's window (s): start + duration, or start_s for a jump, the run's end (inf) for a stop."""
+        if self.kind == "master_stop":
+            return math.inf
+        return self.start_s + (self.duration_s or 0.0)
+
+
+class SupervisorSpec(_Model):
+    """The safety supervisor between the estimator and the slave's reference (see README "Faults and the safety supervisor").
+
+    States: tracking; hold (data older than the laser's latency + period +
+    ``stale_after_ms`` but younger than ``max_data_age_ms``: the forecast
+    decays toward the plan plus the deviation's slow mean with
+    ``hold_decay_ms``); protective_stop (data older than ``max_data_age_ms``
+    or the slave's IK failed: the slave's drives decelerate to rest within
+    their acceleration limits); back to tracking after ``resume_after_ms``
+    of good data (``resume = false``: stay stopped).  A frame whose
+    innovation exceeds ``gate_sigma`` standard deviations is rejected; the
+    standard deviation is sqrt(noise^2 + gate_floor_mm^2 + (gate_growth_mm_s x
+    data age)^2).  ``reacquire_frames`` consecutive rejected frames that
+    agree with each other are taken as a real step (a workpiece slip).
+    ``freeze_frames`` bit-identical frames in a row mean a frozen laser.
+    ``enabled``: default on when the scenario has faults.
+    """
+
+    enabled: bool | None = None
+    max_data_age_ms: PositiveFloat = 100.0
+    stale_after_ms: Annotated[float, Field(ge=0)] = 10.0
+    resume_after_ms: Annotated[float, Field(ge=0)] = 50.0
+    resume: bool = True
+    hold_decay_ms: PositiveFloat = 50.0
+    gate_sigma: PositiveFloat = 6.0
+    gate_floor_mm: PositiveFloat = 0.05
+    gate_growth_mm_s: Annotated[float, Field(ge=0)] = 5.0
+    reacquire_frames: Annotated[int, Field(ge=1)] = 3
+    freeze_frames: Annotated[int, Field(ge=2)] = 3
+
+
 CONTROLLER_KINDS = ("dmc", "qdmc", "pid")
 
 
@@ -417,6 +507,14 @@ class Scenario(_Model):
     disturbance: DisturbanceSpec = DisturbanceSpec()
     run: RunSpec = RunSpec()
     outputs: OutputsSpec = OutputsSpec()
+    faults: list[FaultSpec] = []
+    supervisor: SupervisorSpec = SupervisorSpec()
+
+    @property
+    def supervised(self) -> bool:
+        """True when the safety supervisor runs: ``supervisor.enabled``, by default when there are faults."""
+        on = self.supervisor.enabled
+        return bool(self.faults) if on is None else on
 
     @model_validator(mode="after")
     def _sensor_rate(self):

@@ -34,6 +34,7 @@ CHECKED_IN = {
     "paper-orientation": "test_limits_orientation.py",
     "seam-line": "test_golden_presets.py",
     "seam-circle": "test_golden_presets.py",
+    "seam-line-faults": "test_faults_preset.py",
 }
 
 

@@ -108,6 +108,26 @@ DESCRIPTIONS: dict[str, str] = {
     "outputs.figures": "write the PNG figures (`--no-figures` turns them off too)",
     "outputs.timeseries": "write timeseries.csv",
     "run.transient_s": "metrics after the transient start here (s); default 0.3 s (paper), the start ramp (seam)",
+    # faults and the safety supervisor (README "Faults and the safety supervisor")
+    "faults.kind": '`"blackout"`, `"latency_spike"`, `"nan"`, `"outliers"`, `"freeze"` (laser), `"master_jump"`, `"master_stop"` (master)',
+    "faults.start_s": "when the fault starts (s from the run's start; inside the run)",
+    "faults.duration_s": "laser faults: how long (s, > 0; the window must end inside the run)",
+    "faults.latency_ms": "latency_spike: the frames acquired in the window arrive this late (ms)",
+    "faults.probability": "outliers: chance that a frame in the window is off (0..1), seeded",
+    "faults.magnitude_mm": "outliers: how far off, in a random direction (mm)",
+    "faults.offset_mm": "master_jump: the workpiece's slip in the gripper (mm, workpiece frame), from start_s on",
+    "faults.decel_s": "master_stop: time to rest along the path (s); default the seam's ramp (speed / accel), 0.1 s on the paper path",
+    "supervisor.enabled": "run the safety supervisor; default: when there are faults",
+    "supervisor.max_data_age_ms": "data older than this: protective stop (ms)",
+    "supervisor.stale_after_ms": "data older than the laser's latency and period plus this: hold (ms)",
+    "supervisor.resume_after_ms": "good data this long: back to tracking (ms)",
+    "supervisor.resume": "false: a protective stop is final",
+    "supervisor.hold_decay_ms": "in hold the deviation's forecast decays toward the plan plus its slow mean with this time constant (ms)",
+    "supervisor.gate_sigma": "reject a frame whose innovation exceeds this many standard deviations",
+    "supervisor.gate_floor_mm": "the gate's standard deviation: floor (mm), with the laser's noise",
+    "supervisor.gate_growth_mm_s": "the gate's standard deviation: growth with the data's age (mm/s)",
+    "supervisor.reacquire_frames": "this many rejected frames in a row that agree: a real step (a slip), taken",
+    "supervisor.freeze_frames": "this many bit-identical frames in a row: a frozen laser (stale data)",
 }
 
 _SECTIONS = [
@@ -125,6 +145,8 @@ _SECTIONS = [
     ("disturbance", S.DisturbanceSpec),
     ("run", S.RunSpec),
     ("outputs", S.OutputsSpec),
+    ("supervisor", S.SupervisorSpec),
+    ("faults", S.FaultSpec),
 ]
 
 
@@ -211,6 +233,7 @@ def markdown() -> str:
                 "path (paper)": "`[path]` on the paper path",
                 "path (seam)": "`[path]` on a seam",
                 "master / slave": "`[master]` and `[slave]`",
+                "faults": "`[[faults]]` (a list of tables, one per fault)",
             }.get(section, f"`[{section}]`")
             lines += ["", f"## {title}", "", "| key | type | default | meaning |", "| --- | --- | --- | --- |"]
         lines.append(f"| `{name}` | {typ} | {default} | {desc} |")

@@ -20,6 +20,15 @@ forward along that polynomial: to now (over the latency) and over the
 controller's horizon (:meth:`MasterEndEstimator.deviation_at`).  A master
 that vibrates or drifts is then followed without the lag of a held estimate.
 
+With ``kind = "kalman"`` (the scenarios' default) a bank of Kalman filters
+(drift plus vibration, its frequency found by multiple-model adaptive
+estimation, :mod:`dualarm.coordination.kalman`) replaces the polynomial: each
+measurement is used at the sample it was acquired, the mixture is predicted to
+now and over the horizon once per measurement, shrunk toward the plan where it
+is too uncertain, and :func:`deviation_at_into` reads that trajectory;
+:meth:`MasterEndEstimator.prediction_std` gives its uncertainty.  ``"hold"``
+keeps the last deviation, ``"polynomial"`` is the tracker above.
+
 One implementation: :func:`estimator_step` and :func:`deviation_at_into`,
 compiled kernels on a flat state array (layout below), are what
 :class:`MasterEndEstimator` calls and what the closed loop
@@ -34,18 +43,23 @@ import numpy as np
 from numba import njit
 
 from dualarm._jitcache import drop_stale
+from dualarm.coordination import kalman as kb
 from dualarm.coordination.frames import mul3_into
 from dualarm.coordination.sensor import Measurement
 
 #: the state array (float64): deviation (m), its rate (m/s) and acceleration
 #: (m/s^2) now; the tracker's deviation, rate, acceleration at its last
 #: acquisition; whether it has one and that acquisition's sample; updates,
-#: age (samples), refused measurements; the orientation deviation (3x3, row-major)
+#: age (samples), refused measurements; the orientation deviation (3x3, row-major);
+#: then whether a Kalman bank follows (kalman.KB; the bank's block after it, see kalman.block_offsets)
 DEV, RATE, ACC, F_D, F_V, F_A = 0, 3, 6, 9, 12, 15
 HAS_FILT, F_J, UPDATES, AGE, REJECTED, DEV_R = 18, 19, 20, 21, 22, 23
-STATE_SIZE = 32
-#: the settings array (float64): compensate latency (0/1), filter on (0/1), order (1/2), filter_hz, period_s
+STATE_SIZE = 33
+#: the settings array (float64): compensate latency (0/1), filter on (0/1), order (1/2), filter_hz, period_s;
+#: with a Kalman bank its settings follow (kalman.bank_settings)
 SETTINGS_SIZE = 5
+#: the estimators a scenario can choose (``sensor.estimator``)
+KINDS = ("kalman", "polynomial", "hold")
 
 
 def estimator_state() -> np.ndarray:
@@ -101,6 +115,17 @@ def _track(st, cfg, j, d):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _bank_now(st):  # pragma: no cover - compiled
+    """Deviation and rate now from the bank's trajectory (no acceleration)."""
+    T = st[kb.KB + kb.K_T]
+    kb.traj_at(st, 0.0, st, DEV)
+    kb.traj_at(st, T, st, RATE)
+    for c in range(3):
+        st[RATE + c] = (st[RATE + c] - st[DEV + c]) / T
+        st[ACC + c] = 0.0
+
+
+@njit(cache=True, nogil=True)
 def estimator_step(st, cfg, k, delivered, j_acq, pos, rot, has_rot, Ts, p_plan, R_plan, has_R_plan, R_tmp):  # pragma: no cover - compiled
     """Sample ``k``: fold in a delivered measurement (if ``delivered``) and carry the estimate to now.
 
@@ -122,9 +147,18 @@ def estimator_step(st, cfg, k, delivered, j_acq, pos, rot, has_rot, Ts, p_plan, 
                     delivered = delivered and math.isfinite(rot[c, i])
         if not delivered:
             st[REJECTED] += 1.0
+    bank = st[kb.KB] != 0.0
+    if bank:
+        st[kb.KB + kb.K_NOW] = k
     if not delivered:
         st[AGE] += 1.0
-        if st[HAS_FILT] != 0.0:
+        if bank:
+            if st[kb.KB + kb.K_HAS] != 0.0:
+                # past the trajectory's end before the next measurement (dropouts): predict again from now
+                if k + cfg[kb.C0 + kb.C_H] > st[kb.KB + kb.K_BASE] + cfg[kb.C0 + kb.C_L] - 1:
+                    kb.bank_fill(st, cfg, k)
+                _bank_now(st)
+        elif st[HAS_FILT] != 0.0:
             _carry(st, cfg[4], k)
         return False
     d = (
@@ -132,7 +166,13 @@ def estimator_step(st, cfg, k, delivered, j_acq, pos, rot, has_rot, Ts, p_plan, 
         Ts[1, 0] * pos[0] + Ts[1, 1] * pos[1] + Ts[1, 2] * pos[2] + Ts[1, 3] - p_plan[1],
         Ts[2, 0] * pos[0] + Ts[2, 1] * pos[1] + Ts[2, 2] * pos[2] + Ts[2, 3] - p_plan[2],
     )
-    if cfg[1] == 0.0:
+    if bank:
+        jt = j_acq if cfg[0] != 0.0 else k
+        kb.bank_update(st, cfg, jt, d)
+        # from the acquisition (the supervisor's gate asks for the forecast there) if the horizon still fits, else from now
+        kb.bank_fill(st, cfg, jt if k - jt + cfg[kb.C0 + kb.C_H] <= cfg[kb.C0 + kb.C_L] - 1 else k)
+        _bank_now(st)
+    elif cfg[1] == 0.0:
         for c in range(3):
             st[DEV + c] = d[c]
     else:
@@ -154,7 +194,10 @@ def estimator_step(st, cfg, k, delivered, j_acq, pos, rot, has_rot, Ts, p_plan, 
 
 @njit(cache=True, nogil=True)
 def deviation_at_into(st, h, out, o):  # pragma: no cover - compiled
-    """out[o:o+3] = the deviation (m) ``h`` seconds after the current sample, along the tracker's polynomial."""
+    """out[o:o+3] = the deviation (m) ``h`` seconds after the current sample: the bank's trajectory, or the tracker's polynomial."""
+    if st[kb.KB] != 0.0:
+        kb.traj_at(st, h, out, o)
+        return
     for c in range(3):
         out[o + c] = st[DEV + c] + st[RATE + c] * h + 0.5 * st[ACC + c] * h * h
 
@@ -172,26 +215,67 @@ class MasterEndEstimator:
     the orientation deviation, a rotation applied on the left of the planned
     orientation (identity when the sensor reports no orientation).  The
     state lives in one array (see ``DEV`` ...), the kernels do the work.
+
+    ``kind``: "hold" (the last deviation), "polynomial" (the fading-memory
+    tracker of bandwidth ``filter_hz``) or "kalman" (the bank of
+    :mod:`dualarm.coordination.kalman`); None: "polynomial" if ``filter_hz``
+    else "hold".  The bank's measurement model is ``noise_std_m`` (m) at one
+    measurement per ``measure_every`` samples; ``drift_psd`` (m^2/s^3) and
+    ``vibration_psd`` (m^2/s) its process noise, ``models`` frequencies
+    log-spaced over ``band_hz``; it predicts from each acquisition over
+    ``latency_samples`` and ``horizon_samples``.
     """
 
-    def __init__(self, compensate_latency: bool = True, filter_hz: float | None = None, period_s: float = 1e-3, order: int = 1):
+    def __init__(self, compensate_latency: bool = True, filter_hz: float | None = None, period_s: float = 1e-3, order: int = 1,
+                 *, kind: str | None = None, noise_std_m: float = 0.0, horizon_samples: int = 50, measure_every: int = 1,
+                 drift_psd: float = 1e-8, vibration_psd: float = 1e-8, band_hz=(0.5, 12.0), models: int = 16,
+                 shrink: bool = True, latency_samples: int = 0):
         if order not in (1, 2):
             raise ValueError("order must be 1 or 2")
+        kind = kind if kind is not None else ("polynomial" if filter_hz else "hold")
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        if kind == "polynomial" and not filter_hz:
+            raise ValueError("kind 'polynomial' needs filter_hz > 0")
+        if kind != "polynomial" and filter_hz:
+            raise ValueError(f"filter_hz is for kind 'polynomial' only, not {kind!r}")
+        if kind == "kalman" and not (0 < band_hz[0] < band_hz[1] and models >= 1 and horizon_samples >= 1):
+            raise ValueError("the bank needs 0 < band_hz[0] < band_hz[1], models >= 1 and horizon_samples >= 1")
+        self.kind = kind
         self.compensate_latency = compensate_latency
         self.filter_hz = filter_hz
         self.order = order
         self.period_s = period_s
+        self.freqs_hz = np.geomspace(band_hz[0], band_hz[1], models) if models > 1 else np.array([float(band_hz[0])])
+        self._bank = kb.bank_settings(self.freqs_hz, noise_std_m, drift_psd, vibration_psd, horizon_samples,
+                                      max(int(measure_every), 1), shrink, latency=latency_samples) if kind == "kalman" else None
         self.reset()
+
+    @classmethod
+    def from_spec(cls, sensor, period_s: float, horizon_samples: int) -> "MasterEndEstimator":
+        """The estimator a scenario's ``[sensor]`` (:class:`~dualarm.task.scenario.SensorSpec`) asks for."""
+        kind = sensor.estimator
+        every = max(1, int(round(1.0 / (sensor.rate_hz * period_s))))
+        return cls(sensor.compensate_latency, sensor.deviation_filter_hz if kind == "polynomial" else None, period_s,
+                   sensor.deviation_filter_order, kind=kind, noise_std_m=sensor.noise_std_mm * 1e-3,
+                   horizon_samples=horizon_samples, measure_every=every, drift_psd=sensor.kalman_drift_psd_mm2_s3 * 1e-6,
+                   vibration_psd=sensor.kalman_vibration_psd_mm2_s * 1e-6, band_hz=tuple(sensor.kalman_band_hz),
+                   models=sensor.kalman_models, shrink=sensor.kalman_shrink,
+                   latency_samples=int(round(sensor.latency_ms * 1e-3 / period_s)))
 
     @property
     def settings(self) -> np.ndarray:
-        """The kernels' settings array: [compensate, filter on, order, filter_hz, period_s]."""
+        """The kernels' settings array: [compensate, filter on, order, filter_hz, period_s] (+ the bank's, see kalman.bank_settings)."""
         fh = self.filter_hz
-        return np.array([1.0 if self.compensate_latency else 0.0, 0.0 if fh is None else 1.0, float(self.order),
+        head = np.array([1.0 if self.compensate_latency else 0.0, 0.0 if fh is None else 1.0, float(self.order),
                          0.0 if fh is None else float(fh), float(self.period_s)])
+        return head if self._bank is None else np.concatenate([head, self._bank])
 
     def reset(self, deviation_m=None) -> None:
-        self._st = estimator_state()
+        st = estimator_state()
+        if self._bank is not None:
+            st = kb.bank_state(st, len(self.freqs_hz), int(self._bank[kb.C_L]), self.period_s)
+        self._st = st
         if deviation_m is not None:
             self._st[DEV : DEV + 3] = np.asarray(deviation_m, dtype=float).reshape(3)
         self._cfg = self.settings
@@ -243,6 +327,48 @@ class MasterEndEstimator:
         _deviation_at_many(self._st, h, out)
         return out
 
+    def prediction_std(self, horizon_s) -> np.ndarray:
+        """Standard deviation (m) of the bank's predicted deviation at the current sample plus ``horizon_s`` (n,) s: (n, 3).
+
+        The mixture's (before shrinking toward the plan): each model's
+        predicted variance plus the spread of the models' means.  Infinite
+        before the first measurement; zeros for "hold" and "polynomial",
+        which carry no uncertainty.
+        """
+        h = np.asarray(horizon_s, dtype=float).reshape(-1)
+        out = np.zeros((h.size, 3))
+        if self._bank is None:
+            return out
+        st = self._st
+        if st[kb.KB + kb.K_HAS] == 0.0:
+            out[:] = np.inf
+            return out
+        T = self.period_s
+        tau0 = (st[kb.KB + kb.K_NOW] - st[kb.KB + kb.K_J]) * T
+        for i, hi in enumerate(h):
+            for c in range(3):
+                out[i, c] = math.sqrt(kb.mixture_at(st, self._cfg, tau0 + hi, c)[1])
+        return out
+
+    def forecast(self, horizon_s) -> np.ndarray:
+        """The bank's mixture mean (m), not shrunk, at the current sample plus ``horizon_s`` (n,) s: (n, 3); else :meth:`deviation_at`."""
+        h = np.asarray(horizon_s, dtype=float).reshape(-1)
+        if self._bank is None or self._st[kb.KB + kb.K_HAS] == 0.0:
+            return self.deviation_at(h)
+        st = self._st
+        tau0 = (st[kb.KB + kb.K_NOW] - st[kb.KB + kb.K_J]) * self.period_s
+        return np.array([[kb.mixture_at(st, self._cfg, tau0 + hi, c)[0] for c in range(3)] for hi in h]).reshape(h.size, 3)
+
+    @property
+    def model_weights(self) -> np.ndarray:
+        """The bank's model weights per axis (3, models), each row summing to 1 (frequencies: :attr:`freqs_hz`)."""
+        if self._bank is None:
+            raise AttributeError("model_weights: only the 'kalman' estimator has a bank")
+        M = len(self.freqs_hz)
+        wb = kb.block_offsets(M, int(self._bank[kb.C_L]))[2]
+        w = np.exp(self._st[wb : wb + 3 * M].reshape(3, M))
+        return w / w.sum(axis=1, keepdims=True)
+
     def update(self, k: int, meas: Measurement | None, T_w_sensor_at, p_w_me_plan_at, R_w_me_plan_at=None) -> np.ndarray:
         """Fold in a delivered measurement (if any) and return the current position deviation estimate (m).
 
@@ -273,4 +399,4 @@ class MasterEndEstimator:
 __all__ = ["MasterEndEstimator", "deviation_at_into", "estimator_state", "estimator_step"]
 
 # the kernels above call frames' kernels: a change there must recompile them
-drop_stale(estimator_step, __file__, ["coordination/frames.py"])
+drop_stale(estimator_step, __file__, ["coordination/frames.py", "coordination/kalman.py"])

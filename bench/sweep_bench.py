@@ -129,7 +129,7 @@ def run_sweep_bench(runs: int = 1000) -> tuple[dict, str]:
     for kind, fn in (("local", _local), ("dask", _dask)):
         for w in (1, 2):
             dt = fn(spec, w)
-            res[f"{kind}_{w}"] = {"wall_s": dt, "runs_per_s": runs / dt}
+            res[f"{kind}_{w}"] = {"wall_s": dt, "runs_per_s": runs / dt, "load_average_1min": os.getloadavg()[0]}
             print(f"  {kind} {w} worker(s): {dt:.1f} s, {runs / dt:.1f} runs/s", flush=True)
     return res, section(res)
 
@@ -153,6 +153,11 @@ def section(res: dict) -> str:
             f"| {name} | {a['wall_s']:.1f} s ({a['runs_per_s']:.1f} runs/s) | {b['wall_s']:.1f} s ({b['runs_per_s']:.1f} runs/s) "
             f"| {a['wall_s'] / b['wall_s']:.2f}x |"
         )
+    loads = [res[k]["load_average_1min"] for k in ("local_1", "local_2", "dask_1", "dask_2") if "load_average_1min" in res.get(k, {})]
+    if loads and max(loads) > 0.5 * (os.cpu_count() or 1):
+        lines += ["", f"The machine was busy while this ran (1-minute load average {min(loads):.1f} to {max(loads):.1f} on "
+                  f"{os.cpu_count()} cores, other processes included): the wall times and the speed-ups are the machine's, "
+                  "not the code's; rerun on a quiet machine."]
     rt = s["simulated_s"] / s["simulate_s"]
     lines += [
         "",

@@ -35,6 +35,14 @@ They run the same kernels on the same arrays, so they agree bit for bit
 (the tests compare every recorded array).  The run's arrays travel in three
 named tuples: :class:`Plan` (constants), :class:`State` (what changes) and
 :class:`Record` (what is kept).
+
+The body and the fused runner are compiled without numba's reference
+counting (``_nrt=False``): they allocate nothing (every array is in the
+tuples), and with reference counting each use of a tuple's array cost an
+atomic increment and decrement, which made the fused paper loop 40 % slower
+than the former single function (measured).  A body that needs a temporary
+array fails to compile ("NRT required but not enabled"): keep it in
+:class:`State`.
 """
 
 from __future__ import annotations
@@ -142,13 +150,25 @@ def _clock_ns(typingctx):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _copy_rows(src, dst):  # pragma: no cover - compiled
+    """dst[...] = src for arrays of one shape (1-D or 2-D), element by element: no temporary (the loop runs without NRT)."""
+    if src.ndim == 1:
+        for i in range(src.shape[0]):
+            dst[i] = src[i]
+    else:
+        for i in range(src.shape[0]):
+            for j in range(src.shape[1]):
+                dst[i, j] = src[i, j]
+
+
+@njit(cache=True, nogil=True)
 def now_ns():  # pragma: no cover - compiled
     """CLOCK_MONOTONIC in ns, from compiled code."""
     return _clock_ns()
 
 
 # ------------------------------------------------------------------ the body
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def measure(pl, st):  # pragma: no cover - compiled
     """The measured output y(k) into st.y from the slave's joint states: tool position (task frame, m), and for pose outputs its rotation vector relative to home (rad, task axes)."""
     fk_into(pl.s_consts, pl.s_jtype, st.q_s, st.T_st)
@@ -180,7 +200,7 @@ def _first_non_finite(y, ref, fail):  # pragma: no cover - compiled
     return False
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def observe(k, pl, st, rc):  # pragma: no cover - compiled
     """Sample k up to the controller (see the module docstring); returns OK or BAD_MEASUREMENT.
 
@@ -204,12 +224,12 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     actual = rc.actual
     for c in range(3):
         actual[k, c] = y[c]
-    rc.q_s[k] = st.q_s
-    rc.q_m[k] = st.q_m
+    _copy_rows(st.q_s, rc.q_s[k])
+    _copy_rows(st.q_m, rc.q_m[k])
     mul4_into(T_me, pl.T_me_st_path[k], T_des)
     to_task_into(T_des[:3, 3], Tw, rc.reference[k], 0)
-    rc.R_actual[k] = T_st[:3, :3]
-    rc.R_desired[k] = T_des[:3, :3]
+    _copy_rows(T_st[:3, :3], rc.R_actual[k])
+    _copy_rows(T_des[:3, :3], rc.R_desired[k])
     to_task_into(T_me[:3, 3], Tw, rc.master_actual[k], 0)
     Ts = sensor_hist[k]
     mul4_into(T_st, pl.mount, Ts)
@@ -256,8 +276,8 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     for c in range(3):
         deviation[k, c] = Tw[0, c] * est[DEV] + Tw[1, c] * est[DEV + 1] + Tw[2, c] * est[DEV + 2]
     if k == K:
-        rc.command[k] = rc.command[k - 1]
-        rc.q_s_cmd[k] = rc.q_s_cmd[k - 1]
+        _copy_rows(rc.command[k - 1], rc.command[k])
+        _copy_rows(rc.q_s_cmd[k - 1], rc.q_s_cmd[k])
         return OK
     # reference over the horizon: the deviation applied to the master plan, through T_me_st
     for i in range(P):
@@ -287,7 +307,7 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     return OK
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def actuate(k, pl, st, rc):  # pragma: no cover - compiled
     """Sample k from the command st.u on: the commanded pose, the slave's IK, both arms' servos; returns OK or IK_FAILED."""
     pose = pl.cfg_i[3] != 0
@@ -305,7 +325,7 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
         mul3_into(R_a, R0, R_b)
     else:
         mul3_into(st.dev_R, pl.R_st_plan[k + 1], R_b)  # the desired orientation of the next sample, open loop
-    T_cmd[:3, :3] = R_b
+    _copy_rows(R_b, T_cmd[:3, :3])
     for c in range(3):
         T_cmd[c, 3] = u[0] * Tw[c, 0] + u[1] * Tw[c, 1] + u[2] * Tw[c, 2] + Tw[c, 3]
     # ---- supervisor region: a protective stop brakes the slave's drives (the command is not used)
@@ -324,7 +344,7 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
         fail[3] = T_cmd[1, 3]
         fail[4] = T_cmd[2, 3]
         return IK_FAILED
-    rc.q_s_cmd[k] = q_new
+    _copy_rows(q_new, rc.q_s_cmd[k])
     servo_step(q_s, st.qd_s, q_new, phi, gam, vmax, amax, T, limited)
     servo_step(st.q_m, st.qd_m, pl.q_ff[k], phi, gam, vmax, amax, T, limited)
     return OK
@@ -335,12 +355,12 @@ def _brake(k, pl, st, rc):  # pragma: no cover - compiled
     """Supervisor region: the slave decelerates to rest (:func:`~dualarm.coordination.supervisor.brake_step`), the master goes on."""
     q_s = st.q_s
     brake_step(st.sup, q_s, st.qd_s, pl.amax, pl.s_qlim, pl.cfg_f[0])
-    rc.q_s_cmd[k] = q_s
+    _copy_rows(q_s, rc.q_s_cmd[k])
     servo_step(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[0], st.limited)
     return OK
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def dmc_record(k, ws, ws_off, predicted, snap_free, snap_err, snap_every):  # pragma: no cover - compiled
     """After a DMC step on workspace ``ws``: y(k+1|k) = free(k+1) + a_1 du(k) into predicted[k+1], and every snap_every samples the horizon's free response and error."""
     o_a, o_d, o_f, o_r, N, nu, P = ws_off[0], ws_off[2], ws_off[3], ws_off[4], ws_off[5], ws_off[6], ws_off[7]
@@ -357,7 +377,7 @@ def dmc_record(k, ws, ws_off, predicted, snap_free, snap_err, snap_every):  # pr
             snap_err[i, r] = ws[o_r + r]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, snap_every):  # pragma: no cover - compiled
     """Every sample in one compiled call: observe, the controller (DMC on ``ws`` or PID on ``pid_f``, ``pid_st``), actuate.
 

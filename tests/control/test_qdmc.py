@@ -165,10 +165,10 @@ def test_infeasible_falls_back_to_the_safe_move(solver):
 def test_bad_solver_name():
     with pytest.raises(ConfigError, match="^solver:"):
         QDMC(first_order(30, 3.0), 10, 5, du_max=0.1, solver="osqp")
-    with pytest.raises(ConfigError, match="^solver:"):
-        QDMC(second_order_mimo(N=30), 10, 5, move_matrix=np.eye(3), move_matrix_limit=np.ones(3), solver="dual")
     q = QDMC(second_order_mimo(N=30), 10, 5, move_matrix=np.eye(3), move_matrix_limit=np.ones(3))
-    assert q.solver == "daqp"  # the move matrix changes every sample: daqp keeps it
+    assert q.solver == "dual"  # the move matrix's rows are rebuilt in the kernel when it changes
+    with pytest.raises(ConfigError, match="^move_matrix_moves:"):
+        QDMC(second_order_mimo(N=30), 10, 5, move_matrix=np.eye(3), move_matrix_limit=np.ones(3), move_matrix_moves=6)
     assert QDMC(first_order(30, 3.0), 10, 5, du_max=0.1).solver == "dual"
 
 

@@ -137,15 +137,18 @@ def test_unreachable_command_fails_alike_in_both_runners():
 def test_engine_choice_is_checked():
     sc = _short("paper-limited", 50)
     cell, a = _cell_and_model(sc)
-    qdmc = make_controller("qdmc", cell, a)
+    from dualarm.control import DMC, QDMC
+    from dualarm.sim.closed_loop import qdmc_limits
+
+    qdmc = QDMC(a, 50, 50, solver="daqp", **qdmc_limits(cell, 3))  # daqp runs only stepwise
     for engine in ("fused", "compiled"):
         with pytest.raises(ConfigError, match="engine"):
             run_loop(cell, qdmc, "qdmc", 0, engine=engine)
     with pytest.raises(ConfigError, match="engine"):
         run_loop(cell, make_controller("dmc", cell, a), "dmc", 0, engine="fast")
-    # auto runs QDMC stepwise and fuses DMC (on its compiled workspace) and PID
-    assert not fusable(qdmc) and fusable(make_controller("dmc", cell, a)) and fusable(make_controller("pid", cell, a))
-    from dualarm.control import DMC
+    # auto fuses DMC (on its compiled workspace), QDMC (its compiled solver, joint-speed limits included) and PID
+    assert not fusable(qdmc) and fusable(make_controller("qdmc", cell, a))
+    assert fusable(make_controller("dmc", cell, a)) and fusable(make_controller("pid", cell, a))
 
     assert not fusable(DMC(a, 50, 5, backend="numpy"))
 
@@ -253,9 +256,16 @@ def test_fused_engine_refuses_qdmc_before_any_work(monkeypatch):
     from dualarm.sim import closed_loop
 
     monkeypatch.setattr(closed_loop, "build_cell", lambda sc: pytest.fail("work was done before the refusal"))
+    class Hold:  # a user's controller: the fused loop cannot run it
+        def reset(self, y0, u0):
+            self.u = u0
+
+        def step(self, y, r):
+            return self.u
+
     for engine in ("fused", "compiled"):
         with pytest.raises(ConfigError, match="engine"):
-            simulate(_short("paper-limited", 100), ["dmc", "qdmc"], engine=engine)
+            simulate(_short("paper-limited", 100), ["dmc", Hold()], engine=engine)
 
 
 def test_single_thread_blas_restores_the_limits_after_overlapping_uses():

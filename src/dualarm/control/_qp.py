@@ -69,6 +69,8 @@ Two entry points:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 try:
@@ -104,18 +106,45 @@ _V_D, _V_LAM, _V_LST, _V_XL, _V_W, _NV = 0, 1, 2, 3, 4, 6  # _V_W: two rows of s
 
 
 # ----------------------------------------------------------------- factor updates
+@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM, inline="always")
+def _gram(S, Gr, Gm, sig, ms, nc, nu, a, b):  # pragma: no cover - compiled
+    """S[a, b]: stored for two static rows (< ms); with a dynamic row b (move mv, row r of G) it is
+    (sig_a H^-1 c_a') . c_b sig_b from a's current H^-1 row."""
+    if a < ms and b < ms:
+        return S[a, b]
+    if b < ms:
+        t = a
+        a = b
+        b = t
+    dd = b - ms
+    mv = dd // nc
+    r = dd - mv * nc
+    c0 = mv * nu
+    Ga = Gr[a]
+    g = Gm[r]
+    s = 0.0
+    for j in range(nu):
+        s += g[j] * Ga[c0 + j]
+    return s * sig[b]
+
+
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def _ldl_add(S, L, D, W, na, j, n):  # pragma: no cover - compiled
-    """Append row j to the LDL' of S_WW (na rows so far).  Returns True if j is (numerically) dependent."""
+def _ldl_add(S, L, D, W, na, j, n, Gr, Gm, sig, ms, nc, nu):  # pragma: no cover - compiled
+    """Append row j to the LDL' of S_WW (na rows so far).  Returns True if j is (numerically) dependent.
+
+    Rows from ``ms`` on are dynamic (their Gram entries are formed here, see :func:`_gram`).
+    """
     # the new row of L: solve L l = S[W, j] (unit lower triangular), then l / D
     Sj = S[j]
+    dyn = j >= ms
     for i in range(na):
-        s = Sj[W[i]]
+        w = W[i]
+        s = _gram(S, Gr, Gm, sig, ms, nc, nu, j, w) if (dyn or w >= ms) else Sj[w]
         Li = L[i]
         for k in range(i):
             s -= Li[k] * L[na, k]
         L[na, i] = s
-    d = Sj[j]
+    d = 1.0 if dyn else Sj[j]
     for i in range(na):
         l = L[na, i]
         L[na, i] = l / D[i]
@@ -236,7 +265,7 @@ def _row_values(chain, rptr, ccol, cval, sig, x, raw, y):  # pragma: no cover - 
 
 
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, coef, na, y):  # pragma: no cover - compiled
+def _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, coef, na, y, dyn):  # pragma: no cover - compiled
     """Normalised C x at ``x = x_u - sum_k coef[k] G[W[k]]``, the cheaper way round.
 
     Either ``yu - sum_k coef[k] S[W[k], :]`` (m per row of W) or x itself (n
@@ -244,7 +273,7 @@ def _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, coef, na, y):
     """
     m = y.shape[0]
     n = x.shape[0]
-    if n * na + 2 * rptr[m] < m * na:
+    if dyn or n * na + 2 * rptr[m] < m * na:
         for i in range(n):
             x[i] = xu[i]
         _sub_rows(G, W, coef, na, x)
@@ -253,6 +282,28 @@ def _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, coef, na, y):
         for i in range(m):
             y[i] = yu[i]
         _sub_rows(S, W, coef, na, y)
+
+
+@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
+def _dynamic_row(Gr, Hinv, Gm, sig, ms, nc, nu, d):  # pragma: no cover - compiled
+    """Gr[d] = sig_d H^-1 c_d' for dynamic row d (move mv, row r of G), formed when d enters the working set."""
+    dd = d - ms
+    mv = dd // nc
+    r = dd - mv * nc
+    c0 = mv * nu
+    g = Gm[r]
+    h = Gr[d]
+    n = h.shape[0]
+    sg = sig[d]
+    H0 = Hinv[c0]
+    a = g[0] * sg
+    for q in range(n):
+        h[q] = a * H0[q]
+    for j in range(1, nu):
+        Hj = Hinv[c0 + j]
+        a = g[j] * sg
+        for q in range(n):
+            h[q] += a * Hj[q]
 
 
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
@@ -269,9 +320,9 @@ def _remove(L, V, W, side, inW, na, r):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
-def _add(S, L, V, W, side, inW, na, j, sj, lamj, n):  # pragma: no cover - compiled
+def _add(S, L, V, W, side, inW, na, j, sj, lamj, n, Gr, Gm, sig, ms, nc, nu):  # pragma: no cover - compiled
     """Append row j with side sj (see the int workspace); returns True if it made W singular."""
-    sing = _ldl_add(S, L, V[_V_D], W, na, j, n)
+    sing = _ldl_add(S, L, V[_V_D], W, na, j, n, Gr, Gm, sig, ms, nc, nu)
     W[na] = j
     side[na] = sj
     V[_V_LAM, na] = lamj
@@ -307,7 +358,8 @@ def _blocking(lam, lst, side, n, towards):  # pragma: no cover - compiled
     return rm, amin
 
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V, IW, y, iter_limit):  # pragma: no cover
+def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V, IW, y, iter_limit,
+               Hinv, Gm, ms, nc, nu):  # pragma: no cover
     """Solve one QP from the working set stored in IW (warm start); see the module docstring.
 
     ``S`` (m, m): normalised Gram matrix; ``G`` (m, n): row i = H^-1 c_i'
@@ -366,7 +418,7 @@ def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V,
                 # dual feasible: the primal point of lam*, and its most violated row
                 yy = yu
                 if na > 0:
-                    _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, lst, na, y)
+                    _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, lst, na, y, ms < m)
                     yy = y
                 add = -1
                 sadd = 0
@@ -392,7 +444,9 @@ def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V,
                     break
                 if lo[add] == hi[add]:
                     sadd *= 2  # an equality row: its multiplier may take either sign
-                if _add(S, L, V, W, side, inW, na, add, sadd, 0.0, n):
+                if add >= ms:
+                    _dynamic_row(G, Hinv, Gm, sig, ms, nc, nu, add)
+                if _add(S, L, V, W, side, inW, na, add, sadd, 0.0, n, G, Gm, sig, ms, nc, nu):
                     sing = na
                 na += 1
                 # pivot for better numerics (as daqp): a tiny D just before the new row goes last
@@ -404,7 +458,7 @@ def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V,
                     na -= 1
                     reuse = min(reuse, na - 1)
                     if sing < 0:
-                        if _add(S, L, V, W, side, inW, na, jo, so, lo_, n):
+                        if _add(S, L, V, W, side, inW, na, jo, so, lo_, n, G, Gm, sig, ms, nc, nu):
                             sing = na
                         na += 1
             else:
@@ -532,7 +586,8 @@ def _dense_solve(Hinv, S, G, chain, rptr, ccol, cval, sig, f, lo, hi, L, V, IW, 
     for i in range(m):
         lon[i] = lo[i] * sig[i]
         hin[i] = hi[i] * sig[i]
-    return dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lon, hin, L, V, IW, y, iter_limit)
+    return dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lon, hin, L, V, IW, y, iter_limit,
+                      Hinv, Hinv, m, 1, 1)
 
 
 class DualQP:
@@ -613,14 +668,15 @@ NON_FINITE = -101
 # int header of the pack: sizes and flags, outputs, then float offsets of the DMC state and constants
 (_H_N, _H_NY, _H_NU, _H_P, _H_M, _H_NB, _H_SOFT, _H_ITLIM, _H_ITER, _H_HASDU, _H_HASLO, _H_HASHI,
  _H_PRED, _H_FREE, _H_ERR, _H_DUALL, _H_DU, _H_U, _H_CORR, _H_AT, _H_HF, _H_APOW, _H_K1, _H_DUMAX,
- _H_UMIN, _H_UMAX, _H_ANZ) = range(27)
+ _H_UMIN, _H_UMAX, _H_ANZ, _H_GM, _H_GL, _H_NGC, _H_GNEW) = range(31)
 _HEAD = 32
 
 # block table (one row per block, at I[_HEAD:]): sizes, then float offsets, then int offsets
 (_T_N, _T_M, _T_CAP, _T_R, _T_NNZ, _T_NV,
  _T_S, _T_G, _T_KT, _T_LO0, _T_HI0, _T_SIG, _T_CVAL, _T_L, _T_V, _T_Y, _T_YU, _T_RAW, _T_LO, _T_HI, _T_XU, _T_X,
- _T_E, _T_XI, _T_VR, _T_RK, _T_RI, _T_CH, _T_RP, _T_CC, _T_IW, _T_EG) = range(32)
-_T_COLS = 32
+ _T_E, _T_XI, _T_VR, _T_RK, _T_RI, _T_CH, _T_RP, _T_CC, _T_IW, _T_EG,
+ _T_MS, _T_HINV, _T_NCM, _T_HB) = range(36)
+_T_COLS = 36
 
 
 class QDMCPack:
@@ -643,8 +699,11 @@ class QDMCPack:
     (time-major), :attr:`dU`, :attr:`du`, :attr:`u`, :attr:`corr` are views.
     """
 
-    def __init__(self, N, ny, nu, P, M, a_flat, h_flat, alpha_pow, K1, du_max, u_min, u_max, blocks: list[dict]):
+    def __init__(self, N, ny, nu, P, M, a_flat, h_flat, alpha_pow, K1, du_max, u_min, u_max, blocks: list[dict],
+                 move_limit=None):
         PN = P * ny
+        g_lim = np.zeros(0) if move_limit is None else np.asarray(move_limit, dtype=float).reshape(-1)
+        nc = g_lim.size
         fparts: list[np.ndarray] = []
         iparts: list[np.ndarray] = []
         fo = [0]
@@ -686,6 +745,10 @@ class QDMCPack:
         head[_H_UMAX] = fput(np.zeros(nu) if u_max is None else u_max)
         # which (input, output) pairs of the step response are not all zero: the move update skips the others
         head[_H_ANZ] = iput(np.any(np.asarray(a_flat, dtype=float).reshape(N, ny, nu) != 0.0, axis=0).T)
+        # the move matrix G (nc, nu) of |G du(k+i)| <= g, written by the caller (flag _H_GNEW) or the fused loop
+        head[_H_GM] = fput(np.zeros(max(nc, 1) * nu))
+        head[_H_GL] = fput(g_lim if nc else np.zeros(1))
+        head[_H_NGC] = nc
         tab = np.zeros((len(blocks), _T_COLS), dtype=np.int64)
         self.sizes = []
         for b, blk in enumerate(blocks):
@@ -695,21 +758,49 @@ class QDMCPack:
             m = C.shape[0]
             K = np.asarray(blk["K"], dtype=float)
             cap = n + 1
+            ncm = int(blk.get("ncm", 0)) if nc else 0  # moves with rows |G du| <= g (this block holds every input)
+            md = ncm * nc
+            if md and n < M * nu:
+                raise ValueError("the block with the move matrix's rows must hold every input")
             if m:
                 d = factor_block(H, C)
             else:
                 z = np.zeros(0, dtype=np.int64)
                 d = {"S": np.zeros(0), "G": np.zeros(0), "sig_inv": np.zeros(0), "chain": z,
                      "rptr": np.zeros(1, dtype=np.int64),
-                     "ccol": z, "cval": np.zeros(0)}
+                     "ccol": z, "cval": np.zeros(0), "Hinv": None}
+            ms = m
+            lo_raw = np.asarray(blk["lo0"], dtype=float)
+            hi_raw = np.asarray(blk["hi0"], dtype=float)
+            if md:
+                # the dynamic rows, ms.. (move i, row r of G at ms + i * nc + r): nu entries each at their move's
+                # columns; their values, normalisation, Gram rows and bounds are written when G changes
+                m = ms + md
+                S = np.eye(m)
+                S[:ms, :ms] = d["S"].reshape(ms, ms)
+                Gd = np.zeros((m, n))
+                Gd[:ms] = d["G"].reshape(ms, n)
+                Hinv = d["Hinv"] if d["Hinv"] is not None else np.linalg.inv(0.5 * (H + H.T))
+                dyn_cols = np.array([i * nu + j for i in range(ncm) for _ in range(nc) for j in range(nu)], dtype=np.int64)
+                d = {"S": S, "G": Gd, "Hinv": np.ascontiguousarray(Hinv), "sig_inv": np.r_[d["sig_inv"], np.zeros(md)],
+                     "chain": np.r_[d["chain"], np.full(md, -1)].astype(np.int64),
+                     "rptr": np.r_[d["rptr"], d["rptr"][-1] + nu * np.arange(1, md + 1)].astype(np.int64),
+                     "ccol": np.r_[d["ccol"], dyn_cols].astype(np.int64), "cval": np.r_[d["cval"], np.zeros(md * nu)]}
+                lo_raw = np.r_[lo_raw, np.zeros(md)]
+                hi_raw = np.r_[hi_raw, np.zeros(md)]
             t = tab[b]
             t[_T_N], t[_T_M], t[_T_CAP], t[_T_R], t[_T_NNZ] = n, m, cap, K.shape[1], d["ccol"].size
+            t[_T_MS], t[_T_NCM] = ms, ncm
+            t[_T_HINV] = fput(d["Hinv"] if md else np.zeros(1))
+            t[_T_HB] = fput(np.zeros(n))
             t[_T_S] = fput(d["S"])
             t[_T_G] = fput(d["G"])
             t[_T_KT] = fput(K)  # (n, r): rows dotted with the gathered error (vectorised reductions)
             t[_T_EG] = fput(np.zeros(K.shape[1]))
-            lo0 = np.asarray(blk["lo0"], dtype=float) * d["sig_inv"]
-            hi0 = np.asarray(blk["hi0"], dtype=float) * d["sig_inv"]
+            lo0 = lo_raw * d["sig_inv"]
+            hi0 = hi_raw * d["sig_inv"]
+            lo0[ms:] = -INF  # a dynamic row is inert until G is set
+            hi0[ms:] = INF
             t[_T_LO0] = fput(lo0)
             t[_T_HI0] = fput(hi0)
             t[_T_SIG] = fput(d["sig_inv"])
@@ -752,6 +843,13 @@ class QDMCPack:
 
         self.pred, self.free, self.err = view(_H_PRED, N * ny), view(_H_FREE, PN), view(_H_ERR, PN)
         self.dU, self.du, self.u, self.corr = view(_H_DUALL, M * nu), view(_H_DU, nu), view(_H_U, nu), view(_H_CORR, ny)
+        nc = int(I[_H_NGC])
+        self.move_matrix = view(_H_GM, nc * nu).reshape(nc, nu)  # G of |G du| <= g; write it, then set_move_matrix()
+
+    def set_move_matrix(self, G) -> None:
+        """G (nc, nu) of ``|G du(k+i)| <= g``, used from the next kernel call on (the rows' Gram entries are rebuilt there)."""
+        self.move_matrix[:] = G
+        self.I[_H_GNEW] = 1
 
     def __setstate__(self, state) -> None:
         self.__dict__.update(state)
@@ -775,6 +873,61 @@ class QDMCPack:
             na = int(self.I[o])
             out.append(np.sort(self.I[o + 1 : o + 1 + na]))
         return out
+
+
+@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
+def _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, cval, rptr):  # pragma: no cover - compiled
+    """The rows ``|G du(k+i)| <= g`` of one block after G changed: their values, normalisation and bounds.
+
+    The working set first loses its dynamic rows (the factor of the others
+    does not change); the solve adds back those that bind, forming their
+    H^-1 rows and Gram entries then (:func:`_dynamic_row`, :func:`_gram`).
+    Cost: nu^2 + nu per row (the diagonal blocks of H^-1).
+    """
+    n = t[_T_N]
+    m = t[_T_M]
+    ms = t[_T_MS]
+    ncm = t[_T_NCM]
+    nu = I[_H_NU]
+    nc = I[_H_NGC]
+    cap = t[_T_CAP]
+    W = IW[1 : 1 + cap]
+    side = IW[1 + cap : 1 + 2 * cap]
+    inW = IW[1 + 2 * cap : 1 + 2 * cap + m]
+    na = IW[0]
+    k = na - 1
+    while k >= 0:
+        if W[k] >= ms:
+            _remove(L, V, W, side, inW, na, k)
+            na -= 1
+        k -= 1
+    IW[0] = na
+    Gm = F[I[_H_GM] : I[_H_GM] + nc * nu].reshape((nc, nu))
+    gl = F[I[_H_GL] : I[_H_GL] + nc]
+    Hinv = F[t[_T_HINV] : t[_T_HINV] + n * n].reshape((n, n))
+    for i in range(ncm):
+        c0 = i * nu
+        for r in range(nc):
+            d = ms + i * nc + r
+            g = Gm[r]
+            p0 = rptr[d]
+            nn = 0.0
+            for j in range(nu):
+                cval[p0 + j] = g[j]
+                Hj = Hinv[c0 + j]
+                a = 0.0
+                for l in range(nu):
+                    a += Hj[c0 + l] * g[l]
+                nn += g[j] * a
+            if nn > 1e-300:
+                sg = 1.0 / math.sqrt(nn)
+                sig[d] = sg
+                lo[d] = -gl[r] * sg
+                hi[d] = gl[r] * sg
+            else:  # a zero row constrains nothing
+                sig[d] = 0.0
+                lo[d] = -INF
+                hi[d] = INF
 
 
 @njit("int64(float64[::1], int64[::1], float64[:, ::1], float64[::1])", cache=True, nogil=True, boundscheck=False,
@@ -891,7 +1044,15 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
             L = F[t[_T_L] : t[_T_L] + cap * cap].reshape((cap, cap))
             V = F[t[_T_V] : t[_T_V] + _NV * cap].reshape((_NV, cap))
             IW = I[t[_T_IW] : t[_T_IW] + 1 + 2 * cap + m]
-            st, it = dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V, IW, yv, itlim)
+            if t[_T_MS] < m and I[_H_GNEW]:
+                _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, cval, rptr)
+                _row_values(chain, rptr, ccol, cval, sig, xu, raw, yu)
+            ms = t[_T_MS]
+            Hinv = F[t[_T_HINV] : t[_T_HINV] + (n * n if ms < m else 1)].reshape((n, n) if ms < m else (1, 1))
+            nc = max(I[_H_NGC], 1)
+            Gm = F[I[_H_GM] : I[_H_GM] + nc * nu].reshape((nc, nu))
+            st, it = dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V, IW, yv, itlim,
+                                Hinv, Gm, ms, nc, nu)
             iters += it
             if st != OPTIMAL:
                 status = st
@@ -926,6 +1087,20 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
             if I[_H_HASHI]:
                 un = min(un, umax[j])
             dU[j] = un - u[j]
+        nc = I[_H_NGC]
+        if nc > 0:
+            # scale the move down until |G du| <= g holds (the command box is kept: the scale is towards u(k-1))
+            Gm = F[I[_H_GM] : I[_H_GM] + nc * nu].reshape((nc, nu))
+            gl = F[I[_H_GL] : I[_H_GL] + nc]
+            rmax = 1.0
+            for r in range(nc):
+                a = 0.0
+                for j in range(nu):
+                    a += Gm[r, j] * dU[j]
+                rmax = max(rmax, abs(a) / gl[r])
+            for j in range(nu):
+                dU[j] /= rmax
+    I[_H_GNEW] = 0
     aT = F[I[_H_AT] : I[_H_AT] + nu * NY].reshape((nu, NY))  # aT[j, o * N + i] = a[i, o, j]
     anz = I[I[_H_ANZ] : I[_H_ANZ] + nu * ny]
     for j in range(nu):

@@ -141,6 +141,7 @@ class QDMC(DMC):
         slack_weight: float = 1e4,
         move_matrix=None,
         move_matrix_limit=None,
+        move_matrix_moves: int | None = None,
         solver: str = "auto",
     ):
         if solver not in _SOLVERS:
@@ -168,17 +169,21 @@ class QDMC(DMC):
                 raise ConfigError(f"must be a finite (nc, {nu}) matrix, got shape {G.shape}", "move_matrix")
             self._G = G.copy()
             self._g = _limit(move_matrix_limit, G.shape[0], "move_matrix_limit", positive=True)
+        if move_matrix_moves is None:
+            move_matrix_moves = self.M
+        if isinstance(move_matrix_moves, bool) or not isinstance(move_matrix_moves, (int, np.integer)) or not 1 <= move_matrix_moves <= self.M:
+            raise ConfigError(f"must be an integer in 1..M={self.M}, got {move_matrix_moves!r}", "move_matrix_moves")
+        self.move_matrix_moves = int(move_matrix_moves)
         self._build_qp()
-        if solver == "dual" and self._G is not None:
-            raise ConfigError("the dual solver takes no move_matrix (G changes every sample); use 'daqp' or 'auto'",
-                              "solver")
-        use_dual = solver == "dual" or (solver == "auto" and self._G is None and _qp.HAVE_NUMBA)
+        use_dual = solver == "dual" or (solver == "auto" and _qp.HAVE_NUMBA)
         self.solver = "dual" if use_dual else "daqp"
         self._pack = None
         self._F = self._I = None
         if use_dual:
             self._pack = _qp.QDMCPack(self.N, ny, nu, self.P, self.M, self._a_flat, self._h_flat, self._alpha_pow, self._K1,
-                                      self.du_max, self.u_min, self.u_max, self._blocks())
+                                      self.du_max, self.u_min, self.u_max, self._blocks(), move_limit=self._g)
+            if self._G is not None:
+                self._pack.set_move_matrix(self._G)
             self._F, self._I = self._pack.F, self._pack.I
             self._warm_up()
         self.reset()
@@ -220,7 +225,7 @@ class QDMC(DMC):
         self._lb_simple, self._ub_simple = lb, ub
         # the parts of the bounds that never change
         self._inf_y = np.full(P * ny, _INF)
-        self._g_tiled = None if self._G is None else np.tile(self._g, M)
+        self._g_tiled = None if self._G is None else np.tile(self._g, self.move_matrix_moves)
         self._umin_off = np.full(nu, -_INF) if self.u_min is None else None
         self._umax_off = np.full(nu, _INF) if self.u_max is None else None
         self._active = self.du_max is not None or self._has_box or self._has_ylim or self._G is not None
@@ -245,6 +250,9 @@ class QDMC(DMC):
 
         for o, j in zip(*np.nonzero(coupled)):
             parent[find(int(o))] = find(ny + int(j))
+        if self._G is not None:  # the move matrix couples every input (it changes, so its zeros do not count)
+            for j in range(1, nu):
+                parent[find(ny + j)] = find(ny)
         groups: dict[int, tuple[list[int], list[int]]] = {}
         for i in range(ny + nu):
             g = groups.setdefault(find(i), ([], []))
@@ -307,6 +315,7 @@ class QDMC(DMC):
                         lo, hi = (-_INF, lim[o]) if sgn < 0 else (lim[o], _INF)
                         row(c, lo, hi, _qp.ROW_FREE, int(r))
             out.append({
+                "ncm": self.move_matrix_moves if self._G is not None else 0,
                 "H": H, "C": np.array(C).reshape(-1, n), "K": K, "eidx": rows,
                 "xidx": np.r_[cols, np.full(ns, -1, dtype=np.int64)],
                 "lo0": np.array(lo0, dtype=float), "hi0": np.array(hi0, dtype=float),
@@ -323,8 +332,9 @@ class QDMC(DMC):
         if self._G is None:
             return np.ascontiguousarray(self._C_fixed)
         nx = self.M * self.nu
-        GG = np.zeros((self.M * self._G.shape[0], self._n))
-        GG[:, :nx] = np.kron(np.eye(self.M), self._G)
+        mm = self.move_matrix_moves
+        GG = np.zeros((mm * self._G.shape[0], self._n))
+        GG[:, : mm * self.nu] = np.kron(np.eye(mm), self._G)
         return np.ascontiguousarray(np.vstack([self._C_fixed, GG]))
 
     def update_move_matrix(self, G) -> None:
@@ -335,6 +345,9 @@ class QDMC(DMC):
         if G.shape != self._G.shape or not np.all(np.isfinite(G)):
             raise ConfigError(f"must be a finite {self._G.shape} matrix, got {G.shape}", "move_matrix")
         self._G = G.copy()
+        if self._pack is not None:
+            self._pack.set_move_matrix(self._G)
+            return
         self._C = self._assemble()
         self._C_changed = True
 
@@ -398,6 +411,9 @@ class QDMC(DMC):
 
     @property
     def next_prediction(self) -> np.ndarray:
+        p = self.__dict__.get("_pack")
+        if p is not None and self.__dict__.get("_packed", False):
+            return p.pred[:: self.N].copy()  # y(k+1|k), updated with the move in the kernel
         return self._free[: self.ny] + self.a[0] @ self._dU[: self.nu]
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:

@@ -125,6 +125,9 @@ def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
             "median": _f(np.median(st)),
             "p99": _f(np.percentile(st, 99)),
             "max": _f(st.max()),
+            "max_after_first": _f(st[1:].max()) if st.size > 1 else _f(st.max()),
+            # the deadline monitor: samples whose controller step took longer than the control period
+            "over_period_fraction": _f(np.mean(st > scenario.timing.period_s * 1e6)) if scenario is not None else None,
         },
         "master_deviation_from_plan_mm": {
             "max": float(np.linalg.norm(run.master_actual - run.master_planned, axis=1).max()) * 1e3

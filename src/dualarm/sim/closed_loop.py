@@ -31,7 +31,7 @@ from functools import lru_cache
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from dualarm.control import DMC, PID, QDMC, tune_pid
+from dualarm.control import DMC, PID, QDMC, _qp, tune_pid
 from dualarm.control._kernels import HEADER, time_major
 from dualarm.coordination.estimator import MasterEndEstimator
 from dualarm.coordination.frames import rotation_angle
@@ -39,6 +39,7 @@ from dualarm.coordination.sensor import LaserSensor
 from dualarm.coordination.supervisor import F_FROZEN, F_GATED, F_REACQUIRED, supervisor_settings
 from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
 from dualarm.sim import loop
+from dualarm.sim._qdmc_fused import joint_move_matrix_into
 from dualarm.sim.cell import Cell, build_cell
 from dualarm.sim.faults import faulted_cell, laser_fault_arrays, supervisor_events
 from dualarm.sim.identify import identify_step_response
@@ -116,14 +117,18 @@ def qdmc_limits(cell: Cell, ny: int) -> dict:
 
 
 def joint_move_matrix(cell: Cell, q, ny: int) -> np.ndarray:
-    """G with dq = G du: the slave's inverse Jacobian at q for task-frame moves (position, or position + rotation)."""
-    J = cell.slave.jacobian(q)
-    Rt = cell.T_w_task[:3, :3]
-    B = np.zeros((6, ny))
-    B[:3, :3] = Rt
-    if ny == 6:
-        B[3:, 3:] = Rt
-    return np.linalg.solve(J, B)
+    """G with dq = G du: the slave's inverse Jacobian at q for task-frame moves (position, or position + rotation).
+
+    The fused loop's own arithmetic (:func:`dualarm.sim._qdmc_fused.joint_move_matrix_into`).
+    """
+    from dualarm.robot._kin_kernels import kin_table
+
+    consts, jtype, _ = kin_table(cell.slave, exact=True)
+    out = np.zeros((6, ny))
+    if not joint_move_matrix_into(consts, jtype, np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(cell.T_w_task, dtype=float),
+                                  np.zeros((6, 6)), out):
+        raise np.linalg.LinAlgError("the slave's Jacobian is singular")
+    return out
 
 
 #: closed-loop engines: "auto" fuses when the controller allows it; "compiled" and
@@ -139,9 +144,11 @@ def _check_engine(engine: str) -> str:
 
 
 def fusable(controller) -> bool:
-    """True if the fused runner can run this controller inside its compiled loop: DMC on its compiled workspace, or PID."""
+    """True if the fused runner can run this controller inside its compiled loop: DMC on its compiled workspace, PID, QDMC on its compiled solver."""
     if type(controller) is DMC:
         return controller._ws is not None
+    if type(controller) is QDMC:
+        return controller._pack is not None and (controller._G is None or controller._G.shape[0] == 6)
     return type(controller) is PID
 
 
@@ -153,8 +160,9 @@ def _engine(engine: str, controller) -> str:
         return "fused"
     if use == "fused":
         raise ConfigError(
-            f"the fused loop runs DMC on its compiled backend and PID, not {type(controller).__name__}"
-            + (" with backend='numpy'" if type(controller) is DMC else "") + "; use engine 'auto' or 'stepwise'",
+            f"the fused loop runs DMC on its compiled backend, QDMC on its compiled solver and PID, not {type(controller).__name__}"
+            + (" with backend='numpy'" if type(controller) is DMC else " with solver='daqp'" if type(controller) is QDMC else "")
+            + "; use engine 'auto' or 'stepwise'",
             "engine",
         )
     return "stepwise"
@@ -200,7 +208,20 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     snap_free = np.zeros((n_snap, P * ny) if on_ws else (1, 1))
     snap_err = np.zeros_like(snap_free)
     snapshots: dict[int, np.ndarray] = {}
-    if use == "fused":
+    is_qdmc = isinstance(controller, QDMC)
+    qp_iters = np.zeros(K, dtype=np.int64)  # QDMC: the QP's iterations per sample
+    q_cfg = np.zeros(2, dtype=np.int64)
+    fused_qdmc = use == "fused" and type(controller) is QDMC
+    if fused_qdmc:
+        if controller.P != P or controller.ny != ny:
+            raise ConfigError(f"must have shape ({controller.P}, {controller.ny}), got ({P}, {ny})", "reference")
+        q_cfg[0] = controller._G is not None
+        qd = (controller._F, controller._I, np.zeros((6, 6)), q_cfg, qp_iters)
+        snap_free = np.zeros((n_snap, P * ny))
+        snap_err = np.zeros((n_snap, controller.M * controller.nu))  # the moves dU
+    else:
+        qd = (np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros((6, 6)), q_cfg, qp_iters)
+    if use == "fused" and not fused_qdmc:
         # a controller that does not fit the scenario: the error its own step() would raise, before the run
         if type(controller) is DMC and (controller.P != P or controller.ny != ny):
             raise ConfigError(f"must have shape ({controller.P}, {controller.ny}), got ({P}, {ny})", "reference")
@@ -210,15 +231,37 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
             kind, ws, pid_f, pid_st = loop.DMC_KIND, controller._ws, np.zeros(1), np.zeros(1)
         else:
             kind, ws, pid_f, pid_st = loop.PID_KIND, np.zeros(HEADER), controller._f, controller.state
-        status = loop.run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, SNAPSHOT_EVERY)
+        status = loop.run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, SNAPSHOT_EVERY, qd)
         controller.k += int(st.steps[0])  # the kernels changed the controller's own arrays; its step count too
+    elif fused_qdmc:
+        status = loop.run_fused(pl, st, rc, loop.QDMC_KIND, np.zeros(HEADER), ws_off, np.zeros(1), np.zeros(1), snap_free, snap_err,
+                                SNAPSHOT_EVERY, qd)
+        done = int(st.steps[0])
+        controller.k += done
+        controller.solves += done
+        controller.fallbacks += int(q_cfg[1])
+        if done:
+            controller.last_iterations = int(qp_iters[done - 1])
+        for i in range(n_snap):
+            if i * SNAPSHOT_EVERY < done:  # as QDMC.prediction: free + A dU
+                snapshots[i * SNAPSHOT_EVERY] = (snap_free[i] + controller.A @ snap_err[i]).reshape(P, ny)[:, :3].copy()
     else:
         hook = None
-        if isinstance(controller, QDMC) and controller._G is not None:
-            def hook(q):  # the joint-speed limit's move matrix at the slave's posture
-                controller.update_move_matrix(joint_move_matrix(cell, q, ny))
+        if is_qdmc:
+            J6, G6 = np.zeros((6, 6)), np.zeros((6, ny))
+            count = [0]
+
+            def hook(q):  # the QP's iterations of the last sample; the joint-speed limit's move matrix at the slave's posture
+                if count[0]:
+                    qp_iters[count[0] - 1] = controller.last_iterations
+                count[0] += 1
+                if controller._G is not None:
+                    joint_move_matrix_into(pl.s_consts, pl.s_jtype, q, pl.T_w_task, J6, G6)
+                    controller.update_move_matrix(G6)
         status = loop.run_stepwise(pl, st, rc, controller, hook, (controller._ws, ws_off, snap_free, snap_err) if on_ws else None,
                                    snapshots, SNAPSHOT_EVERY, name)
+        if is_qdmc and st.steps[0]:
+            qp_iters[int(st.steps[0]) - 1] = controller.last_iterations
     steps = int(st.steps[0])
     if on_ws:
         for i in range(n_snap):
@@ -262,8 +305,10 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
                             gated=int(np.sum(rc.frame_flag == F_GATED)), frozen_rejected=int(np.sum(rc.frame_flag == F_FROZEN)),
                             reacquired=int(np.sum(rc.frame_flag == F_REACQUIRED)))
     extra = {}
-    if isinstance(controller, QDMC):
-        extra = {"qp_solves": controller.solves, "qp_fallbacks": controller.fallbacks}
+    if is_qdmc:
+        it = qp_iters[: int(st.steps[0])]
+        extra = {"qp_solves": controller.solves, "qp_fallbacks": controller.fallbacks, "qp_solver": controller.solver,
+                 "qp_iterations": qp_iteration_stats(it)}
     m = n_ok
     to_task = cell.world_to_task
     return ControllerRun(
@@ -296,6 +341,19 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         events=supervisor_events(cell.scenario, np.arange(m) * T, rc.sup_state[:m], rc.sup_reason[:m], rc.frame_flag[:m])
         if supervised else [],
     )
+
+
+def qp_iteration_stats(it: np.ndarray) -> dict:
+    """The QP's iterations per sample (all blocks): median, p99, max, max after the first sample, and a histogram."""
+    if it.size == 0:
+        return {}
+    edges = [0, 1, 2, 5, 10, 20, 50, 100, 200, 500, 10**9]
+    hist, _ = np.histogram(it, bins=edges)
+    return {
+        "median": float(np.median(it)), "p99": float(np.percentile(it, 99)), "max": int(it.max()),
+        "max_after_first": int(it[1:].max()) if it.size > 1 else int(it.max()),
+        "histogram": {f"{lo}-{hi - 1}" if hi < 10**9 else f">={lo}": int(c) for lo, hi, c in zip(edges[:-1], edges[1:], hist)},
+    }
 
 
 def supervision(cell: Cell, sensor: LaserSensor):
@@ -393,9 +451,10 @@ def _simulate(scenario, controllers, engine) -> SimResult:
 
     entries = _entries(list(controllers) if controllers is not None else list(scenario.run.controllers), scenario)
     if _check_engine(engine) == "fused":  # before any work: what the fused loop cannot run
-        bad = [nm for nm, obj, _ in entries if (obj is None and parse_controller(nm)[0] == "qdmc") or (obj is not None and not fusable(obj))]
+        bad = [nm for nm, obj, _ in entries if (obj is None and parse_controller(nm)[0] == "qdmc" and not _qp.HAVE_NUMBA)
+               or (obj is not None and not fusable(obj))]
         if bad:
-            raise ConfigError(f"the fused loop runs DMC and PID, not {', '.join(bad)}; use engine 'auto' or 'stepwise'", "engine")
+            raise ConfigError(f"the fused loop runs DMC, QDMC (compiled) and PID, not {', '.join(bad)}; use engine 'auto' or 'stepwise'", "engine")
     cell = build_cell(scenario)
     d = scenario.dmc
     models: dict[str, np.ndarray] = {}

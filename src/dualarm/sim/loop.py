@@ -70,6 +70,7 @@ from dualarm.coordination.supervisor import (  # the supervisor region (see obse
     hold_forecast_into, screen_frame, supervise, supervisor_settings, supervisor_state,
 )
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into
+from dualarm.sim._qdmc_fused import qdmc_fused_step, qdmc_record
 from dualarm.robot.servo import servo_step
 
 #: status of observe, actuate and the runners: ok, the slave's IK failed
@@ -78,7 +79,7 @@ from dualarm.robot.servo import servo_step
 #: that does not fit the loop's shapes
 OK, IK_FAILED, BAD_MEASUREMENT, BAD_SHAPE = 0, 1, 2, 3
 #: controllers the fused runner runs
-DMC_KIND, PID_KIND = 0, 1
+DMC_KIND, PID_KIND, QDMC_KIND = 0, 1, 2
 #: the IK's tolerance and iteration limit (the toolbox's LM, as Arm.ik)
 IK_TOL, IK_ITERATIONS = 1e-9, 60
 
@@ -378,9 +379,13 @@ def dmc_record(k, ws, ws_off, predicted, snap_free, snap_err, snap_every):  # pr
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, snap_every):  # pragma: no cover - compiled
-    """Every sample in one compiled call: observe, the controller (DMC on ``ws`` or PID on ``pid_f``, ``pid_st``), actuate.
+def run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, snap_every, qd):  # pragma: no cover - compiled
+    """Every sample in one compiled call: observe, the controller (DMC on ``ws``, PID on ``pid_f``, ``pid_st``, or QDMC on ``qd``), actuate.
 
+    ``qd`` = (F, I, J, cfg, iters): QDMC's pack (:class:`dualarm.control._qp.QDMCPack`), a (6, 6)
+    Jacobian scratch, cfg int64 [joint-speed move matrix (0/1), fallbacks (out)], iterations per
+    sample (K,); for QDMC snap_free / snap_err take the free response / the moves dU.  The QDMC
+    step's time includes forming the move matrix from the Jacobian.
     Returns the status of the sample that stopped the run, or OK.
     """
     K = rc.reference.shape[0] - 1
@@ -397,12 +402,20 @@ def run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, 
                 return BAD_SHAPE
             for c in range(ny):
                 u[c] = ws[o_u + c]
+        elif kind == QDMC_KIND:
+            qs = qdmc_fused_step(pl.s_consts, pl.s_jtype, st.q_s, pl.T_w_task, st.ref, st.y, qd[0], qd[1], qd[2], qd[3][0] != 0)
+            if qs < -99:  # the kernel's BAD_INPUT (no NaN reaches it: observe refuses)
+                return BAD_SHAPE
+            if qs != 1:
+                qd[3][1] += 1
         else:
             pid_step(pid_f, pid_st, st.y, st.ref[0], u)
         rc.step_time[k] = (now_ns() - t0) * 1e-9
         st.steps[0] += 1
         if kind == DMC_KIND:
             dmc_record(k, ws, ws_off, rc.predicted, snap_free, snap_err, snap_every)
+        elif kind == QDMC_KIND:
+            qdmc_record(k, qd[0], qd[1], u, rc.predicted, qd[4], snap_free, snap_err, snap_every)
         status = actuate(k, pl, st, rc)
         if status != OK:
             return status
@@ -545,7 +558,7 @@ def output_now(pl: Plan, st: State) -> np.ndarray:
 
 
 __all__ = [
-    "BAD_MEASUREMENT", "BAD_SHAPE", "DMC_KIND", "IK_FAILED", "OK", "PID_KIND", "Plan", "Record", "State",
+    "BAD_MEASUREMENT", "BAD_SHAPE", "DMC_KIND", "IK_FAILED", "OK", "PID_KIND", "Plan", "QDMC_KIND", "Record", "State",
     "actuate", "checked_command", "dmc_offsets", "dmc_record", "estimator_state", "observe", "output_now", "prepare",
     "run_fused", "run_stepwise", "supervisor_settings",
 ]
@@ -555,5 +568,5 @@ drop_stale(
     observe,
     __file__,
     ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/sensor.py",
-     "coordination/supervisor.py", "robot/_kin_kernels.py", "robot/servo.py"],
+     "coordination/supervisor.py", "robot/_kin_kernels.py", "robot/servo.py", "control/_qp.py", "sim/_qdmc_fused.py"],
 )

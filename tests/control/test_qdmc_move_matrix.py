@@ -1,0 +1,59 @@
+"""QDMC with a move matrix G that changes every sample (the joint-speed limit): the compiled dual solver against daqp."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dualarm.control import QDMC
+from tests.control.test_qdmc import LinearPlant, bench_reference, servo_delay_model
+
+
+def rotating_G(k: int) -> np.ndarray:
+    """A well-conditioned 6x3 matrix that turns with the sample (an inverse Jacobian along a path, in spirit)."""
+    c, s = np.cos(0.003 * k), np.sin(0.003 * k)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    B = np.array([[3.0, 0.5, 0.1], [0.2, 2.5, 0.3], [0.1, 0.4, 4.0], [1.0, -1.0, 0.5], [0.3, 0.8, -1.2], [2.0, 0.1, 0.2]])
+    return B @ R
+
+
+@pytest.mark.parametrize("moves", [None, 5])
+def test_changing_move_matrix_dual_equals_daqp(moves):
+    """Closed loop, 300 samples, G changed before every step: the same moves as daqp to 1e-8, the G rows binding."""
+    a = servo_delay_model(N=200, coupling=0.02)
+    kw = dict(P=40, M=40, Q=1.0, R=0.01, du_max=0.01, u_min=-1.2, u_max=1.2,
+              move_matrix=rotating_G(0), move_matrix_limit=np.full(6, 0.02), move_matrix_moves=moves)
+    ctrls = {s: QDMC(a, solver=s, **kw) for s in ("dual", "daqp")}
+    assert ctrls["dual"].solver == "dual"
+    plant = LinearPlant(a)
+    for c in ctrls.values():
+        c.reset(np.zeros(3), np.zeros(3))
+    ref = bench_reference(kw["P"])
+    worst, binding, excess = 0.0, 0, 0.0
+    for k in range(300):
+        G = rotating_G(k)
+        y = plant.output()
+        for c in ctrls.values():
+            c.update_move_matrix(G)
+            c.step(y, ref(k))
+        d, q = ctrls["dual"], ctrls["daqp"]
+        worst = max(worst, float(np.abs(d.planned_moves - q.planned_moves).max()))
+        plant.moves.append(d.last_move.copy())
+        if np.any(np.abs(G @ d.planned_moves[0]) > 0.02 - 1e-12):
+            binding += 1
+        excess = max(excess, float(np.abs(G @ d.planned_moves[: moves or kw["M"]].T).max() - 0.02))
+    assert binding > 20  # the joint rows shape the start-up
+    assert worst < 1e-8, worst
+    assert excess < 1e-9, excess  # the primal tolerance (1e-10 on rows of unit H^-1 norm)
+    assert ctrls["dual"].fallbacks == 0 and ctrls["daqp"].fallbacks == 0
+
+
+def test_move_matrix_moves_limits_only_the_first_moves():
+    """With move_matrix_moves = 2 the later planned moves may exceed |G du| <= g; the first two never do."""
+    a = servo_delay_model(N=200)
+    G = rotating_G(0)
+    q = QDMC(a, 40, 40, R=0.01, du_max=0.05, move_matrix=G, move_matrix_limit=np.full(6, 0.02), move_matrix_moves=2)
+    q.reset(np.zeros(3), np.zeros(3))
+    q.step(np.zeros(3), bench_reference(40)(0))
+    r = np.abs(G @ q.planned_moves.T).max(axis=0)
+    assert np.all(r[:2] <= 0.02 * (1 + 1e-9)) and r[2:].max() > 0.021

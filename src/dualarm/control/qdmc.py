@@ -29,13 +29,20 @@ constraint matrix only with G, which is the case such methods are made for.
   whole sample (correction, free response, the QPs, the prediction update)
   is one compiled call.  Soft output limits and cross-coupled models are
   covered (a coupled model is one block).
+  A move matrix G (the joint-speed limit, changed every sample by
+  :meth:`update_move_matrix`) joins every input into one block; its rows
+  ``|G du(k+i)| <= g`` (i < ``move_matrix_moves``, default M: the whole
+  horizon, daqp's formulation) are dynamic rows: when G changes the kernel
+  rewrites their values, normalisation and bounds (nu^2 per row) and drops
+  them from the working set; a row's H^-1 row and Gram entries are formed
+  only when it enters the working set.  Measured on paper-orientation
+  (6D pose, 300 variables, 600 rows): equal to daqp to 6.8e-13 in every
+  planned move over the closed loop; 1 iteration in 95 % of the samples,
+  p99 18, 58 at most after the first sample (201 in the cold first one).
 * ``"daqp"``: daqp's persistent workspace (``daqp.Model``), set up once,
   each sample updating the linear term and the bounds (and the constraint
-  matrix when G changes).  Used for a move matrix G, which
-  :meth:`update_move_matrix` changes every sample: the dual solver's
-  precomputed Gram matrix would have to be rebuilt each time.
-* ``"auto"`` (default): ``"dual"`` unless there is a move matrix (or numba
-  is missing), else ``"daqp"``.
+  matrix when G changes).  The reference the tests compare with.
+* ``"auto"`` (default): ``"dual"`` (``"daqp"`` only if numba is missing).
 
 Measured on the benchmark problem (bench/run.py's: 3 axes, servo + 2-sample
 delay, N = 300, P = M = 50, Q = 1, R = 0.01, |du| <= 0.01, |u| <= 1.2, 2000

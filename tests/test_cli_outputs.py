@@ -262,3 +262,17 @@ def test_presets_are_aligned_and_help_lists_every_file(capsys):
         assert f in out, f
     for code in ("2", "3", "4"):
         assert f"{code} " in out
+
+
+def test_a_run_that_fails_at_its_first_command_is_reported_not_a_traceback(tmp_path, capsys):
+    """R = 0.01 without softening: the very first command is out of reach; metrics of a one-row run are null, not an IndexError."""
+    p = _scenario(tmp_path, '[dmc]\nR = 0.01\nalpha = 0.0\n[timing]\nsamples = 300\n[run]\ncontrollers = ["dmc", "pid"]\n', "first")
+    out = tmp_path / "out"
+    rc = main(["run", str(p), "--out", str(out), "--no-figures"])
+    _one_error_line(capsys, rc, 3, "dmc", "likely cause")
+    m = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    dmc = m["controllers"]["dmc"]
+    assert m["status"] == "failed" and dmc["failure"]["sample"] >= 1
+    if dmc["failure"]["sample"] == 1:
+        assert dmc["axes"]["x"]["rms_error"] is None
+    assert m["claims"]["dmc_beats_pid_rms"] is False

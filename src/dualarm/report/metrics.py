@@ -37,6 +37,9 @@ def axis_metrics(t_s, reference, actual, transient_s: float, unit_m: float) -> d
     ref = np.asarray(reference, dtype=float)
     act = np.asarray(actual, dtype=float)
     t = np.asarray(t_s, dtype=float)
+    if ref.size < 2:  # a run that stopped at its first command: nothing to measure
+        return {key: None for key in ("rms_error", "max_abs_error_after_transient", "overshoot", "settling_time_s",
+                                      "rms_error_mm", "max_abs_error_after_transient_mm")}
     e = (ref - act)[1:]
     tt = t[1:]
     after = tt >= transient_s - 1e-12
@@ -196,9 +199,8 @@ def compute_metrics(result) -> dict:
         claims[f"{name}_x_within_band"] = bool(x is not None and x <= 0.05)
         claims[f"{name}_x_within_target"] = bool(x is not None and x <= 0.005)
     if "dmc" in controllers and "pid" in controllers and "axes" in controllers["pid"]:
-        claims["dmc_beats_pid_rms"] = all(
-            controllers["dmc"]["axes"][a]["rms_error"] < controllers["pid"]["axes"][a]["rms_error"] for a in "xyz"
-        )
+        rms = [(controllers["dmc"]["axes"][a]["rms_error"], controllers["pid"]["axes"][a]["rms_error"]) for a in "xyz"]
+        claims["dmc_beats_pid_rms"] = all(d is not None and p is not None and d < p for d, p in rms)
     out["claims"] = claims
     return out
 

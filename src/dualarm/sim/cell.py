@@ -223,14 +223,17 @@ def _seam_geometry(sc: Scenario):
 
 
 def _disturbance(sc: Scenario, n: int, T: float, R_w_wp: np.ndarray) -> np.ndarray:
-    """Master-end disturbance in the world (m), (n, 3): vibration plus seeded OU drift."""
+    """Master-end disturbance in the world (m), (n, 3): the vibration components plus seeded OU drift."""
     d = sc.disturbance
     out = np.zeros((n, 3))
     t = np.arange(n) * T
-    if d.vibration_amplitude_mm > 0:
-        u = np.asarray(d.vibration_direction, dtype=float)
-        u = u / np.linalg.norm(u)
-        out += (d.vibration_amplitude_mm * 1e-3) * np.sin(2 * np.pi * d.vibration_frequency_hz * t)[:, None] * u[None, :]
+    tones = [(d.vibration_amplitude_mm, d.vibration_frequency_hz, d.vibration_direction, 0.0)]
+    tones += [(v.amplitude_mm, v.frequency_hz, v.direction, v.phase_deg) for v in d.vibrations]
+    for amp_mm, f_hz, direction, phase_deg in tones:
+        if amp_mm > 0:
+            u = np.asarray(direction, dtype=float)
+            u = u / np.linalg.norm(u)
+            out += (amp_mm * 1e-3) * np.sin(2 * np.pi * f_hz * t + math.radians(phase_deg))[:, None] * u[None, :]
     if d.drift_std_mm > 0:
         rng = np.random.default_rng(sc.seed + 7919)
         a = math.exp(-T / d.drift_time_constant_s)

@@ -193,7 +193,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     ny = 6 if pose else 3
     sensor = LaserSensor(cell.sensor, T, seed=seed)
     sn = cell.scenario.sensor
-    estimator = MasterEndEstimator(sn.compensate_latency, sn.deviation_filter_hz or None, T, sn.deviation_filter_order)
+    estimator = MasterEndEstimator.from_spec(sn, T, P)
     try:
         pl, st, rc = loop.prepare(cell, outputs, sensor, estimator, supervision(cell, sensor))
     except NotImplementedError as exc:  # an arm the compiled kinematics do not handle

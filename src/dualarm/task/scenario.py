@@ -218,18 +218,38 @@ class SeamPath(_Model):
         return self
 
 
+class VibrationSpec(_Model):
+    """One vibration component of the master's end: ``amplitude_mm * sin(2 pi frequency_hz t + phase_deg)`` along ``direction``."""
+
+    frequency_hz: PositiveFloat
+    amplitude_mm: Annotated[float, Field(ge=0)]
+    direction: Vec3 = [0.0, 0.0, 1.0]
+    phase_deg: float = 0.0
+
+    @field_validator("direction")
+    @classmethod
+    def _nonzero(cls, v):
+        if math.sqrt(sum(x * x for x in v)) < 1e-12:
+            raise ValueError("must not be the zero vector")
+        return v
+
+
 class DisturbanceSpec(_Model):
     """What moves the master's end that its plan does not know (workpiece frame).
 
     A vibration ``vibration_amplitude_mm * sin(2 pi f t)`` along
-    ``vibration_direction``, and a slow random drift: on every axis a
-    first-order (Ornstein-Uhlenbeck) process of stationary standard deviation
-    ``drift_std_mm`` and time constant ``drift_time_constant_s``, seeded.
+    ``vibration_direction``; any number of further components in
+    ``[[disturbance.vibrations]]`` (``frequency_hz``, ``amplitude_mm``,
+    ``direction``, ``phase_deg``), added to it; and a slow random drift: on
+    every axis a first-order (Ornstein-Uhlenbeck) process of stationary
+    standard deviation ``drift_std_mm`` and time constant
+    ``drift_time_constant_s``, seeded.
     """
 
     vibration_amplitude_mm: Annotated[float, Field(ge=0)] = 0.0
     vibration_frequency_hz: PositiveFloat = 2.0
     vibration_direction: Vec3 = [0.0, 0.0, 1.0]
+    vibrations: list[VibrationSpec] = []
     drift_std_mm: Annotated[float, Field(ge=0)] = 0.0
     drift_time_constant_s: PositiveFloat = 2.0
 
@@ -242,7 +262,23 @@ class DisturbanceSpec(_Model):
 
 
 class SensorSpec(_Model):
-    """The laser distance sensor on the slave's end."""
+    """The laser distance sensor on the slave's end, and the estimator of the master's deviation it feeds.
+
+    ``estimator``: "kalman" (opt-in; a bank of Kalman filters, drift plus a
+    vibration whose frequency the bank finds in ``kalman_band_hz``, predicted
+    over latency and horizon with its uncertainty and shrunk toward the plan
+    where too uncertain: :mod:`dualarm.coordination.kalman`); "polynomial"
+    (the fading-memory tracker of ``deviation_filter_hz`` and
+    ``deviation_filter_order``); "hold" (the last deviation).  The bank's
+    measurement model is ``noise_std_mm``, ``rate_hz`` and ``latency_ms``;
+    its process noise ``kalman_drift_psd_mm2_s3`` (the drift's acceleration,
+    white, mm^2/s^3) and ``kalman_vibration_psd_mm2_s`` (the vibration's
+    amplitude random walk, mm^2/s).  Without ``estimator``, a file that sets
+    ``deviation_filter_hz`` > 0 keeps its polynomial tracker; with
+    ``estimator = "kalman"`` or ``"hold"``, ``deviation_filter_hz`` > 0 is
+    refused, and so is a ``kalman_*`` key away from its default with another
+    estimator.
+    """
 
     rate_hz: PositiveFloat = 1000.0
     latency_ms: Annotated[float, Field(ge=0)] = 0.0
@@ -253,11 +289,63 @@ class SensorSpec(_Model):
     mount: Pose = Pose(xyz_m=[0.0, 0.03, 0.0])
     orientation_noise_std_deg: Annotated[float, Field(ge=0)] = 0.0
     compensate_latency: bool = True
-    #: track the master's deviation with a polynomial filter of this bandwidth
-    #: (Hz) and carry it forward over latency and horizon; 0 = hold the last value
-    deviation_filter_hz: Annotated[float, Field(ge=0)] = 0.0
-    #: 1: deviation and rate; 2: deviation, rate and acceleration
+    #: how the master's deviation is carried over latency and horizon (see the class)
+    estimator: Literal["kalman", "polynomial", "hold"] = "hold"
+    #: estimator = "polynomial": the tracker's bandwidth (Hz), > 0
+    deviation_filter_hz: Annotated[float, Field(ge=0, validate_default=True)] = 0.0
+    #: estimator = "polynomial": 1: deviation and rate; 2: deviation, rate and acceleration
     deviation_filter_order: Annotated[int, Field(ge=1, le=2)] = 1
+    #: estimator = "kalman": PSD of the drift's acceleration (mm^2/s^3)
+    kalman_drift_psd_mm2_s3: PositiveFloat = 0.01
+    #: estimator = "kalman": PSD of the vibration's amplitude random walk (mm^2/s)
+    kalman_vibration_psd_mm2_s: PositiveFloat = 0.01
+    #: estimator = "kalman": the band (Hz) the bank's model frequencies span, log-spaced
+    kalman_band_hz: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2, validate_default=True)] = [0.5, 12.0]
+    #: estimator = "kalman": number of models (frequencies) in the bank
+    kalman_models: Annotated[int, Field(ge=1, le=64)] = 16
+    #: estimator = "kalman": shrink the prediction toward the plan where it is uncertain
+    kalman_shrink: bool = True
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_estimator(cls, data):
+        if isinstance(data, dict) and "estimator" not in data:
+            fh = data.get("deviation_filter_hz", 0.0)
+            if isinstance(fh, (int, float)) and not isinstance(fh, bool) and fh > 0:
+                data = {**data, "estimator": "polynomial"}  # a file from before the Kalman bank keeps its tracker
+        return data
+
+    @field_validator("deviation_filter_hz")
+    @classmethod
+    def _filter_for_polynomial(cls, v, info):
+        est = info.data.get("estimator")
+        if est == "polynomial" and v <= 0:
+            raise ValueError("must be > 0 with estimator = 'polynomial'")
+        if est in ("kalman", "hold") and v > 0:
+            raise ValueError(f"is for estimator = 'polynomial' only, not estimator = {est!r} (remove one of them)")
+        return v
+
+    @field_validator("kalman_drift_psd_mm2_s3", "kalman_vibration_psd_mm2_s", "kalman_models", "kalman_shrink")
+    @classmethod
+    def _kalman_only(cls, v, info):
+        est = info.data.get("estimator")
+        if est is not None and est != "kalman" and v != cls.model_fields[info.field_name].default:
+            raise ValueError(f"is for estimator = 'kalman' only, not estimator = {est!r}")
+        return v
+
+    @field_validator("kalman_band_hz")
+    @classmethod
+    def _band(cls, v, info):
+        if info.data.get("estimator") != "kalman":
+            if v != [0.5, 12.0]:
+                raise ValueError(f"is for estimator = 'kalman' only, not estimator = {info.data.get('estimator')!r}")
+            return v
+        if not v[0] < v[1]:
+            raise ValueError(f"must be [low, high] with low < high, got {v}")
+        rate = info.data.get("rate_hz")
+        if rate is not None and v[1] >= 0.5 * rate:
+            raise ValueError(f"{v[1]:g} Hz must be below half the laser's rate_hz ({0.5 * rate:g} Hz)")
+        return v
 
 
 class DMCSpec(_Model):

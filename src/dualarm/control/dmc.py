@@ -36,6 +36,11 @@ from dualarm.control._kernels import (
 )
 from dualarm.errors import ConfigError, MeasurementError
 
+# Two fast implementations of one kernel, on purpose: the fused loop calls the numba kernel
+# (control/_kernels.py) from compiled code, where a C call would cost as much; a call of
+# DMC.step from Python pays numba's argument handling (~0.75 us of a 3.6 us step, measured),
+# which the C extension avoids (1.9 us).  They do the same arithmetic in the same order and the
+# tests hold their workspaces equal bit for bit (tests/control/test_dmc.py).
 try:  # the optional C extension (setup.py); the numba kernel does the same arithmetic
     from dualarm.control._cdmc import step as _c_step
 except ImportError:  # pragma: no cover - built by every install with a C compiler

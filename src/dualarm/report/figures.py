@@ -399,12 +399,13 @@ DRAW = {
     "fig7_error": draw_fig7_error,
     "fig8_limits": draw_fig8_limits,
     "fig9_seam_error": draw_fig9_seam_error,
-    "fig10_faults": draw_fig10_faults,
 }
 
 
 def draw_figure(name: str, result, **kwargs) -> Figure:
     """The :class:`~matplotlib.figure.Figure` of figure ``name`` (a key of ``FIGURE_FILES``), not written."""
+    if name == "fig10_faults":  # supervised runs only (faults, supervisor.enabled)
+        return draw_fig10_faults(result, **kwargs)
     if name not in DRAW:
         raise ValueError(f"unknown figure {name!r}; choose one of {', '.join(DRAW)}")
     return DRAW[name](result, **kwargs)

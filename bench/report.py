@@ -1,0 +1,189 @@
+"""The benchmark's table, RESULTS.md and results.json."""
+
+from __future__ import annotations
+
+import platform
+
+from harness import LABEL, version
+from problem import DU_MAX, N_MODEL, OSQP_TOL, Q_W, R_W, U_MAX, U_MIN, UNCON_TOL, P
+
+
+def table(rows) -> list[str]:
+    head = (f"{'entry':34s} {'problem':7s} {'samples':>7s} {'median us':>11s} {'p99 us':>11s} {'max us':>11s} {'max k>0':>11s} "
+            f"{'loop s':>7s} {'x ours':>9s} {'RMS err':>8s} {'fails':>5s}")
+    out = [head, "-" * len(head)]
+    for r in rows:
+        x = f"{r['x_ours']:9.2f}" if r["x_ours"] is not None else "        -"
+        prob = "constr" if r["constrained"] else "uncon"
+        out.append(f"{r['label']:34s} {prob:7s} {r['samples']:7d} {r['median_us']:11.1f} {r['p99_us']:11.1f} {r['max_us']:11.1f} "
+                   f"{r['max_after_first_us']:11.1f} {r['closed_loop_s']:7.2f} {x} {r['rms']:8.5f} {r['solver_failures']:5d}")
+    out.append("x ours: median over ours' median (DMC.step for unconstrained rows, QDMC.step for constrained rows); "
+               "max k>0: worst sample but the first; fails: solves not reported optimal (ours: fallbacks).")
+    return out
+
+
+def equivalence_lines(eq, runs) -> list[str]:
+    out = [f"Equivalence, unconstrained: largest |first move - ours| at samples {eq['states']} (bound {UNCON_TOL:g})"]
+    for nm, d in eq["peers"].items():
+        extra = f", closed loop {d['max_abs_diff_closed_loop']:.2e}" if "max_abs_diff_closed_loop" in d else ""
+        ok = "ok" if d["max_abs_diff"] <= UNCON_TOL else "FAIL"
+        out.append(f"  {nm:34s} {d['max_abs_diff']:.2e}{extra}  {ok}   ({d['how']})")
+    mt = eq["model_truncation"]
+    out.append(f"  model truncation (N = {N_MODEL}): ours' move vs ours' gain on the exact free response of the plant state: "
+               f"{mt['at_mid']:.2e} at sample {eq['states'][-1]}, {mt['max_closed_loop']:.2e} max over samples 0..{eq['states'][-1]} "
+               f"(at sample {mt['worst_sample']})")
+    cons = [(nm, r["vs_ours"]) for nm, r in runs.items() if "vs_ours" in r]
+    if cons:
+        out.append("Equivalence, constrained closed loops vs ours QDMC.step: largest |du - du_ours| over the run, RMS tracking error")
+        for nm, v in cons:
+            bound = f"(bound {OSQP_TOL:g})" if nm in ("osqp", "osqp-loose", "cvxpy") else ""
+            out.append(f"  {LABEL[nm]:34s} max |ddu| {v['max_du_diff']:.2e}  RMS {v['rms']:.6f} vs ours {v['rms_ours_same_samples']:.6f} "
+                       f"(diff {v['rms_diff']:.1e}) {bound}")
+    return out
+
+
+def paper_lines(p) -> list[str]:
+    py, cp = p["engines"]["python"], p["engines"]["compiled"]
+    out = [
+        f"Paper scenario (two Puma 560, IK every sample, {p['simulated_s']:.1f} s simulated = 2000 samples):",
+        f"  simulate() end to end ({' + '.join(p['controllers'])}, incl. building the cell, identification, metrics): "
+        f"{p['end_to_end_wall_s']:.3f} s wall = {p['end_to_end_realtime']:.1f} simulated s per wall s "
+        f"(Python loop: {p['end_to_end_python_wall_s']:.2f} s); the first run in a process also loads numba's cached kernels "
+        f"and tunes the PID ({p['pid_tuning_s']:.2f} s, remembered per model): {p['end_to_end_first_wall_s']:.2f} s",
+        f"  set-up: build_cell {p['build_cell_s']:.3f} s, identify {p['identify_s']:.3f} s",
+    ]
+    for name, e in (("Python loop", py), ("compiled loop", cp)):
+        c = e["controller_in_loop"]
+        out.append(
+            f"  {name:14s} DMC: {1e3 * e['loop_wall_s']:.1f} ms (median of {e['repeats']}) = {e['loop_realtime']:.1f}x real time, "
+            f"{e['loop_per_sample_us']:.1f} us a sample; DMC step inside: median {c['median_us']:.2f} us, p99 {c['p99_us']:.2f}, "
+            f"max {c['max_us']:.1f} ({100 * e['controller_share_of_loop']:.0f} % of the loop)"
+        )
+    out.append(f"  compiled / Python: {p['speedup_compiled']:.0f}x faster; results: largest |difference| of the recorded arrays "
+               f"{p['max_abs_diff_runs']:.1e} (m, rad), of the metrics {p['max_rel_diff_metrics']:.1e} relative")
+    return out
+
+
+def versions() -> dict:
+    mods = ["numpy", "scipy", "daqp", "osqp", "cvxpy", "do-mpc", "casadi", "control"]
+    v = {"python": platform.python_version()}
+    for m in mods:
+        v[m] = version(m)
+    return v
+
+
+def results_md(meta, lines, eq_lines, paper, missing, rows, eq) -> str:
+
+    md = [
+        "# Benchmark: our DMC / QDMC against the usual tools",
+        "",
+        f"Written by `make bench` (`bench/run.py`), one process run, Python {meta['python']} on {meta['machine']}. "
+        "All figures below come from that one run.",
+        "",
+        "## The problem (identical for every entry)",
+        "",
+        "- 3 independent axes, each a second-order servo (8 Hz, damping 0.7, exact ZOH at 1 ms) followed by a 2-sample measurement delay.",
+        "- Reference (paper preset, paper units): x = sin(2 pi k / 2000), y = -0.8, z = 0.8; the controller at sample k gets r(k+1..k+50).",
+        f"- P = M = {P}, Q = {Q_W:g}, R = {R_W:g}; plant and controller start at rest at 0; {meta['samples']} closed-loop samples on the exact plant.",
+        f"- DMC model: N = {N_MODEL} samples of the unit step response of servo + delay (a_1 = a_2 = 0), diagonal (300, 3, 3).",
+        f"- Constrained variant: |du| <= {DU_MAX:g} per sample and axis, {U_MIN:g} <= u <= {U_MAX:g}, over the whole control horizon (150 variables, 300 two-sided constraints).",
+        "",
+        "Per-step times: `time.perf_counter_ns` around the controller call only (for the peers the call includes their own "
+        "prediction update, as ours does). \"loop s\": closed-loop wall time including the plant simulation. "
+        "\"x ours\": median over ours' median, against `DMC.step` for unconstrained rows and `QDMC.step` for constrained rows.",
+        "",
+        "## Results",
+        "",
+        "| entry | problem | samples | median (us) | p99 (us) | max (us) | max k>0 (us) | loop (s) | set-up (s) | x ours | RMS error | fails |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in rows:
+        x = f"{r['x_ours']:.2f}" if r["x_ours"] is not None else "-"
+        md.append(f"| {r['label']} | {'constrained' if r['constrained'] else 'unconstrained'} | {r['samples']} | {r['median_us']:.1f} | "
+                  f"{r['p99_us']:.1f} | {r['max_us']:.1f} | {r['max_after_first_us']:.1f} | {r['closed_loop_s']:.2f} | {r['setup_s']:.2f} | {x} | "
+                  f"{r['rms']:.5f} | {r['solver_failures']} |")
+    md += ["", "RMS error: of y(k) - r(k) over the samples run, all three axes (the y and z steps of 0.8 dominate it).", ""]
+    md += ["## Equivalence check", "", "```", *eq_lines, "```", ""]
+    md += [
+        "Unconstrained: every formulation solved once at the same state (rest at sample 0, and a mid-run state of our DMC's closed loop). "
+        "The DMC-form QPs (daqp, OSQP, cvxpy) get our free response; the state-space formulations get the plant state and are compared with "
+        "our first-move gain `_K1` applied to the exact free response of that state. The textbook DMC runs in the same closed loop as ours "
+        "and is compared at every sample. Constrained: each entry's own closed loop, compared with ours sample by sample.",
+        "",
+    ]
+    if paper:
+        md += ["## The paper scenario end to end", "", "```", *paper_lines(paper), "```", ""]
+    md += ["## Notes", ""]
+    md += notes(meta, rows, eq, missing, paper)
+    md += ["", "## Versions", "", ", ".join(f"{k} {v}" for k, v in meta["versions"].items() if v), ""]
+    return "\n".join(md)
+
+
+def notes(meta, rows, eq, missing, paper) -> list[str]:
+    by = {r["entry"]: r for r in rows}
+    peers = eq["peers"]
+    out = []
+    mt = eq["model_truncation"]
+    out.append(f"- Model truncation: with N = {N_MODEL} the step response has not settled (a_300 = 1 + 3.4e-5: the 4.6 % overshoot of "
+               "damping 0.7 decays as exp(-35 t)), and with R = 0.01 the first moves are large (6.2 in y and z at sample 0). Our "
+               "closed-loop move therefore differs from an exact-model MPC (our gain `_K1` on the exact free response of the plant "
+               f"state) by up to {mt['max_closed_loop']:.1e} (sample {mt['worst_sample']}, when the first big moves leave the model "
+               f"window), {mt['at_mid']:.1e} at sample {eq['states'][-1]}. The DMC-form peers share the model and do not see it; the "
+               "state-space peers (do-mpc, python-control) do, which is why they are compared with `_K1` on the exact free response. "
+               "With N = 450 the largest difference is 1.6e-6, with N = 600 7.9e-9 (checked by hand, not part of this run).")
+    if "osqp" in by or "cvxpy" in by:
+        loose = by.get("osqp-loose", {}).get("vs_ours", {}).get("max_du_diff")
+        txt = f" (the \"cvxpy's default eps\" row: {loose:.1e})" if loose is not None else ""
+        out.append("- OSQP, direct and through cvxpy, runs with eps_abs = eps_rel = 1e-6, polishing on, max_iter 20000. With the settings "
+                   "cvxpy passes by default (eps 1e-5, and no polishing of a warm-started re-solve) the applied moves stray from ours by "
+                   f"more than 1e-4 in the saturated start-up{txt}; polishing alone at eps 1e-5 made it worse (wrong active sets). "
+                   "The median hardly depends on the settings; the p99 and max do (the start-up samples).")
+    out.append("- The untimed unconstrained equivalence solves use OSQP eps 1e-10 with polishing and IPOPT tol 1e-12.")
+    if "cvxpy" in by:
+        inner = by["cvxpy"].get("inner_solver_median_us")
+        itxt = (f" Of its median {by['cvxpy']['median_us']:.0f} us, OSQP's own solve time (cvxpy's solver_stats) is {inner:.0f} us "
+                "(cvxpy's canonical form of the sum of squares is larger than the direct QP); the rest is cvxpy.") if inner else ""
+        out.append("- cvxpy: the move limit is written as two-sided bounds. Written as `cp.abs(dU) <= du_max` it is canonicalised with "
+                   "150 more variables, and OSQP at eps 1e-6 then stopped at max_iter in 46 start-up samples (up to 0.9 s each; checked "
+                   "by hand, not part of this run).")
+        out.append("- cvxpy compiles the problem once (DPP, parameters for the free response, the reference and the last command); "
+                   "each call still maps the parameters into OSQP's data and the solution back." + itxt)
+    if "do-mpc" in by:
+        out.append(f"- do-mpc is run for {by['do-mpc']['samples']} samples only (IPOPT on 50 stages x 18 variables every sample is slow); "
+                   "its per-step times are what matter. It is formulated the way do-mpc offers: a discrete linear model (12 plant states "
+                   "plus u(k-1)), absolute input u with the native `rterm` penalty on u_k - u_(k-1), input bounds for the box and two "
+                   "nonlinear-constraint rows u - u_prev for the move limit (do-mpc has no move limits). The state is measured exactly. "
+                   "Its moves and RMS error are compared with ours over the same first samples; the difference is IPOPT's (interior-point) "
+                   "tolerance, default tol 1e-8 (these samples are inside the model window, so no truncation effect).")
+    if "python-control" in by:
+        pc = peers.get("python-control (no constraints)", {}).get("max_abs_diff")
+        pctxt = f"; its unconstrained first move is off by {pc:.1e} (finite-difference gradients), so it fails the 1e-6 bound" if pc is not None else ""
+        out.append(f"- python-control 0.10 has no `compute_mpc`. The nearest is `control.optimal.solve_optimal_trajectory` (single "
+                   f"shooting over the 153 inputs, scipy SLSQP with finite-difference gradients): tens of seconds a step, so it is run for "
+                   f"{by['python-control']['samples']} samples only and checked at rest only{pctxt}. Its costs are time-invariant "
+                   "functions of (x, u), so the reference is generated by extra states of the model (a sin/cos oscillator and a constant) "
+                   "and the move is the input (u(k-1) an extra state). SLSQP reported failure in both closed-loop samples (\"positive "
+                   "directional derivative for linesearch\"), though its moves, on the move limit there, match ours. Its 'max k>0' "
+                   "and RMS over 2 samples say little.")
+    out.append("- Ours QDMC.step runs its own compiled dual active-set solver (`solver=\"dual\"`, the default without a joint-speed "
+               "move matrix; the method daqp uses). The problem splits into one QP per axis (3 x 50 variables, 100 rows) whose "
+               "constant factors are computed once; the working set and its factorisation carry over between samples, and the whole "
+               "sample is one compiled call. daqp.Model persistent is the same QP in one piece through daqp's Python API "
+               "(`QDMC(..., solver=\"daqp\")` does that; it stays the tests' reference). daqp.solve from scratch pays the set-up "
+               "(factorisation of the 150 x 150 Hessian) and a cold active set every sample.")
+    out.append("- Worst case: the first sample includes one-off work (ours: a cold working set, about 250 iterations), hence the "
+               "'max k>0' column. "
+               "The p99 of the constrained entries comes from the start-up, where the 0.8 steps in y and z saturate the move limit "
+               "for about 100 samples and the active set is large; after it only the sine is tracked (at most 3.1e-3 a sample).")
+    out.append("- BLAS runs single-threaded for every entry (threadpoolctl): the matrices are small, and threaded OpenBLAS "
+               "turned some 3 x 3 LAPACK calls into milliseconds while the machine was busy.")
+    out.append("- Timings vary by 20-30 % from run to run on this 2-core machine (the same entry run twice); compare ratios within "
+               "one run, and treat single max values as noisy (the garbage collector and the scheduler are not switched off).")
+    if paper:
+        out.append("- Paper scenario: the loop alone excludes building the cell (IK of the master plan) and the step-response "
+                   "identification; `simulate` also computes the metrics. The compiled loop (`engine=\"compiled\"`, the default for "
+                   "DMC and PID) runs kinematics, IK, servos, sensor, estimator and controller in one numba function; the Python "
+                   "loop is the reference it is checked against.")
+    for nm, libs in missing.items():
+        out.append(f"- {nm} left out: {libs} not importable here.")
+    return out

@@ -264,7 +264,7 @@ def test_run_end_to_end_and_replace(tmp_path, capsys):
 
 
 def test_run_engines_agree_and_a_bad_pair_is_one_line(tmp_path, capsys):
-    """--engine python and --engine compiled write the same metrics; QDMC cannot be compiled: exit 2, one line."""
+    """--engine python and --engine compiled write the same metrics, for DMC and for QDMC (fused on its compiled solver)."""
     from dualarm.report.metrics import without_timing
 
     p = _write_scenario(tmp_path, "eng", "[timing]\nsamples = 300\n[run]\ntransient_s = 0.1")
@@ -278,8 +278,11 @@ def test_run_engines_agree_and_a_bad_pair_is_one_line(tmp_path, capsys):
     for ax in "xyz":
         assert a["axes"][ax]["rms_error"] == pytest.approx(b["axes"][ax]["rms_error"], rel=1e-9)
     assert a["relative_position_error"]["max"] == pytest.approx(b["relative_position_error"]["max"], rel=1e-9)
-    out = tmp_path / "q"
-    assert main(["run", str(p), "--out", str(out), "--controller", "qdmc", "--engine", "compiled"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "engine" in err[0] and "Traceback" not in err[0]
-    assert not out.exists()
+    # QDMC runs in the fused loop too (its compiled solver), with the stepwise loop's answers
+    q = {}
+    for engine in ("python", "compiled"):
+        out = tmp_path / f"q-{engine}"
+        assert main(["run", str(p), "--out", str(out), "--controller", "qdmc", "--engine", engine, "--no-figures", "--quiet"]) == 0
+        q[engine] = without_timing(json.loads((out / "metrics.json").read_text(encoding="utf-8")))["controllers"]["qdmc"]
+    capsys.readouterr()
+    assert q["python"]["axes"] == q["compiled"]["axes"]  # the two runners are bit-identical

@@ -284,6 +284,20 @@ def _reach_error(who: str, arm: Arm, T, q0, what: str, field: str, hint: str = "
     return ConfigError(f"{who} cannot reach {what}: {arm.why_unreachable(T, q0)}{hint}", field)
 
 
+def sensor_config(sc: Scenario) -> SensorConfig:
+    """The laser's settings of a scenario in SI units (m, s, rad), as the cell carries them."""
+    sn = sc.sensor
+    return SensorConfig(
+        rate_hz=sn.rate_hz,
+        latency_s=sn.latency_ms * 1e-3,
+        noise_std_m=sn.noise_std_mm * 1e-3,
+        dropout_probability=sn.dropout_probability,
+        max_range_m=sn.max_range_mm * 1e-3,
+        mount=tuple(map(tuple, sn.mount.matrix())),
+        orientation_noise_std_rad=math.radians(sn.orientation_noise_std_deg),
+    )
+
+
 def build_cell(sc: Scenario) -> Cell:
     """Build arms, frames and plans, and check that both arms can follow the whole path.
 
@@ -405,16 +419,7 @@ def build_cell(sc: Scenario) -> Cell:
     from dualarm.sim.faults import check_faults
 
     check_faults(sc, K, T)  # every fault inside the run
-    sn = sc.sensor
-    sensor = SensorConfig(
-        rate_hz=sn.rate_hz,
-        latency_s=sn.latency_ms * 1e-3,
-        noise_std_m=sn.noise_std_mm * 1e-3,
-        dropout_probability=sn.dropout_probability,
-        max_range_m=sn.max_range_mm * 1e-3,
-        mount=tuple(map(tuple, sn.mount.matrix())),
-        orientation_noise_std_rad=math.radians(sn.orientation_noise_std_deg),
-    )
+    sensor = sensor_config(sc)
     return Cell(
         scenario=sc,
         period_s=T,

@@ -53,22 +53,6 @@ def cell_key(sc) -> str:
     return json.dumps(d, sort_keys=True)
 
 
-def sensor_config(sc):
-    """The laser's settings of a scenario in SI units (as the cell builds them)."""
-    from dualarm.coordination.sensor import SensorConfig
-
-    sn = sc.sensor
-    return SensorConfig(
-        rate_hz=sn.rate_hz,
-        latency_s=sn.latency_ms * 1e-3,
-        noise_std_m=sn.noise_std_mm * 1e-3,
-        dropout_probability=sn.dropout_probability,
-        max_range_m=sn.max_range_mm * 1e-3,
-        mount=tuple(map(tuple, sn.mount.matrix())),
-        orientation_noise_std_rad=math.radians(sn.orientation_noise_std_deg),
-    )
-
-
 class CellCache:
     """Built cells and identified models per :func:`cell_key` (least recently used dropped beyond ``size``)."""
 
@@ -133,6 +117,8 @@ def calibration_offset(cell, xyz_mm, rpy_deg) -> np.ndarray:
 
 def cell_for(sc, cache: CellCache | None = None, calibration_error: dict | None = None):
     """The cell of scenario ``sc`` from the cache, with ``sc``'s own sensor and scenario; and its models dict."""
+    from dualarm.sim.cell import sensor_config
+
     cache = _CACHE if cache is None else cache
     base, models = cache.get(sc)
     cell = dataclasses.replace(base, scenario=sc, sensor=sensor_config(sc))

@@ -272,7 +272,7 @@ def test_a_run_that_fails_at_its_first_command_is_reported_not_a_traceback(tmp_p
     _one_error_line(capsys, rc, 3, "dmc", "likely cause")
     m = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
     dmc = m["controllers"]["dmc"]
-    assert m["status"] == "failed" and dmc["failure"]["sample"] >= 1
-    if dmc["failure"]["sample"] == 1:
-        assert dmc["axes"]["x"]["rms_error"] is None
+    assert m["status"] == "failed" and dmc["failure"]["sample"] == 1  # the first command (seeded, deterministic)
+    assert all(dmc["axes"][a][k] is None for a in "xyz" for k in ("rms_error", "overshoot", "settling_time_s"))
+    assert "failure" not in m["controllers"]["pid"]
     assert m["claims"]["dmc_beats_pid_rms"] is False

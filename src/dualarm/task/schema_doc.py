@@ -8,6 +8,7 @@ description here.
 from __future__ import annotations
 
 import json
+import re
 import sys
 
 from pydantic import BaseModel
@@ -163,8 +164,9 @@ _SECTIONS = [
 
 def _type(f) -> str:
     t = str(f.annotation).replace("typing.", "").replace("Annotated[", "").replace("NoneType", "None")
-    for a, b in (("<class '", ""), ("'>", ""), ("dualarm.task.scenario.", "")):
+    for a, b in (("<class '", ""), ("'>", "")):
         t = t.replace(a, b)
+    t = re.sub(r"dualarm\.task\.\w+\.", "", t)  # the schema's modules: scenario and schema_*
     if "list[str]" in t:
         return "list of strings"
     if "Literal" in t:

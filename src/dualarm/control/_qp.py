@@ -497,4 +497,4 @@ __all__ = ["BAD_INPUT", "DualQP", "HAVE_NUMBA", "INF", "INFEASIBLE", "ITERLIMIT"
            "ROW_FREE", "ROW_U", "dual_solve", "factor_block", "qdmc_kernel", "sparse_rows"]
 
 # the kernels above call the solver's kernels: a change there must recompile them
-drop_stale(qdmc_kernel, __file__, ["control/_qp_solver.py"])
+drop_stale(qdmc_kernel, __file__, ["control/_qp_solver.py", "control/_qp_factor.py"])

@@ -73,4 +73,4 @@ def ik_path_kernel(consts, jtype, qlim, poses, q0, check_upto, min_manipulabilit
 
 
 # the kernel above calls the kinematics kernels: a change there must recompile it
-drop_stale(ik_path_kernel, __file__, ["robot/_kin_kernels.py"])
+drop_stale(ik_path_kernel, __file__, ["robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py"])

@@ -78,11 +78,11 @@ import numpy as np
 
 from dualarm.control import _qp
 from dualarm.control.dmc import DMC
+from dualarm.control.qdmc_qp import _INF, assemble, blocks, build_qp, components  # noqa: F401 - _INF as before
 from dualarm.errors import ConfigError
 
 #: daqp exit flags that mean "solved" (1: optimal; 2: optimal with soft constraints violated)
 _SOLVED = (1, 2)
-_INF = 1e30
 _SOLVERS = ("auto", "dual", "daqp")
 _kernel = _qp.qdmc_kernel
 _BAD_INPUT = _qp.BAD_INPUT
@@ -197,138 +197,16 @@ class QDMC(DMC):
 
     # ------------------------------------------------------------ QP set-up
     def _build_qp(self) -> None:
-        M, P, nu, ny = self.M, self.P, self.nu, self.ny
-        nx = M * nu
-        self._has_ylim = self.y_min is not None or self.y_max is not None
-        ns = ny if self._has_ylim else 0
-        self._n = nx + ns
-        Hd = self.A.T @ (self.Q_diag[:, None] * self.A) + np.diag(self.R_diag)
-        H = np.zeros((self._n, self._n))
-        H[:nx, :nx] = Hd
-        if ns:
-            H[nx:, nx:] = np.eye(ns) * self.slack_weight
-        self._H = np.ascontiguousarray(H)
-        self._AtQ = self.A.T * self.Q_diag[None, :]
-        rows = []
-        # command box rows: cumulative sums of the moves, per input
-        self._has_box = self.u_min is not None or self.u_max is not None
-        if self._has_box:
-            L = np.kron(np.tril(np.ones((M, M))), np.eye(nu))
-            rows.append(np.hstack([L, np.zeros((nx, ns))]))
-        if ns:
-            S = np.kron(np.ones((P, 1)), np.eye(ny))
-            rows.append(np.hstack([self.A, -S]))  # y <= y_max + s
-            rows.append(np.hstack([self.A, S]))  # y >= y_min - s
-        self._C_fixed = np.vstack(rows) if rows else np.zeros((0, self._n))
-        self._C = self._assemble()
-        # simple bounds on [dU; s]
-        lb = np.full(self._n, -_INF)
-        ub = np.full(self._n, _INF)
-        if self.du_max is not None:
-            ub[:nx] = np.tile(self.du_max, M)
-            lb[:nx] = -ub[:nx]
-        if ns:
-            lb[nx:] = 0.0
-        self._lb_simple, self._ub_simple = lb, ub
-        # the parts of the bounds that never change
-        self._inf_y = np.full(P * ny, _INF)
-        self._g_tiled = None if self._G is None else np.tile(self._g, self.move_matrix_moves)
-        self._umin_off = np.full(nu, -_INF) if self.u_min is None else None
-        self._umax_off = np.full(nu, _INF) if self.u_max is None else None
-        self._active = self.du_max is not None or self._has_box or self._has_ylim or self._G is not None
-        self._sense = np.zeros(self._n + self._C.shape[0], dtype=np.int32)
+        """The QP of the daqp path and the bounds' constant parts (:func:`dualarm.control.qdmc_qp.build_qp`)."""
+        build_qp(self)
 
     def _components(self) -> list[tuple[list[int], list[int]]]:
-        """Independent blocks (outputs, inputs): connected components of the model's input-output coupling.
-
-        Weights are diagonal and the limits act per input or per output, so
-        without a move matrix the QP splits into one QP per component.  A
-        component without inputs has nothing to decide and is left out.
-        """
-        ny, nu = self.ny, self.nu
-        coupled = np.any(self.a != 0.0, axis=0)  # (ny, nu)
-        parent = list(range(ny + nu))
-
-        def find(i):
-            while parent[i] != i:
-                parent[i] = parent[parent[i]]
-                i = parent[i]
-            return i
-
-        for o, j in zip(*np.nonzero(coupled)):
-            parent[find(int(o))] = find(ny + int(j))
-        if self._G is not None:  # the move matrix couples every input (it changes, so its zeros do not count)
-            for j in range(1, nu):
-                parent[find(ny + j)] = find(ny)
-        groups: dict[int, tuple[list[int], list[int]]] = {}
-        for i in range(ny + nu):
-            g = groups.setdefault(find(i), ([], []))
-            (g[0] if i < ny else g[1]).append(i if i < ny else i - ny)
-        return [g for g in sorted(groups.values(), key=lambda g: g[1][:1]) if g[1]]
+        """Independent blocks (outputs, inputs) (:func:`dualarm.control.qdmc_qp.components`)."""
+        return components(self)
 
     def _blocks(self) -> list[dict]:
-        """One QP per independent block (see :class:`dualarm.control._qp.BlockQP`), the same rows as :meth:`_build_qp`."""
-        M, P, nu, ny = self.M, self.P, self.nu, self.ny
-        out = []
-        for outs, ins in self._components():
-            ni = len(ins)
-            cols = np.array([i * nu + j for i in range(M) for j in ins], dtype=np.int64)
-            rows = np.array([i * ny + o for i in range(P) for o in outs], dtype=np.int64)
-            Ab = self.A[np.ix_(rows, cols)]
-            qb = self.Q_diag[rows]
-            ndu = cols.size
-            ns = len(outs) if self._has_ylim else 0
-            n = ndu + ns
-            Hd = Ab.T @ (qb[:, None] * Ab) + np.diag(self.R_diag[cols])
-            H = np.zeros((n, n))
-            H[:ndu, :ndu] = Hd
-            if ns:
-                H[ndu:, ndu:] = np.eye(ns) * self.slack_weight
-            K = np.zeros((n, rows.size))
-            K[:ndu] = np.linalg.solve(Hd, Ab.T * qb[None, :])
-            C, lo0, hi0, rk, ri = [], [], [], [], []
-
-            def row(c, lo, hi, kind=_qp.ROW_CONST, idx=0):
-                C.append(c)
-                lo0.append(lo)
-                hi0.append(hi)
-                rk.append(kind)
-                ri.append(idx)
-
-            eye = np.eye(n)
-            if self.du_max is not None:
-                for v in range(ndu):
-                    d = self.du_max[ins[v % ni]]
-                    row(eye[v], -d, d)
-            for s in range(ns):
-                row(eye[ndu + s], 0.0, _INF)
-            if self._has_box:
-                for i in range(M):
-                    for jj, j in enumerate(ins):
-                        c = np.zeros(n)
-                        c[jj : (i + 1) * ni : ni] = 1.0  # u(k+i) - u(k-1) = du(k) + ... + du(k+i)
-                        lo = -_INF if self.u_min is None else self.u_min[j]
-                        hi = _INF if self.u_max is None else self.u_max[j]
-                        row(c, lo, hi, _qp.ROW_U, j)
-            if ns:
-                for lim, sgn in ((self.y_max, -1.0), (self.y_min, 1.0)):
-                    if lim is None:
-                        continue
-                    for q, r in enumerate(rows):
-                        c = np.zeros(n)
-                        c[:ndu] = Ab[q]
-                        c[ndu + q % ns] = sgn  # y <= y_max + s  /  y >= y_min - s
-                        o = outs[q % ns]
-                        lo, hi = (-_INF, lim[o]) if sgn < 0 else (lim[o], _INF)
-                        row(c, lo, hi, _qp.ROW_FREE, int(r))
-            out.append({
-                "ncm": self.move_matrix_moves if self._G is not None else 0,
-                "H": H, "C": np.array(C).reshape(-1, n), "K": K, "eidx": rows,
-                "xidx": np.r_[cols, np.full(ns, -1, dtype=np.int64)],
-                "lo0": np.array(lo0, dtype=float), "hi0": np.array(hi0, dtype=float),
-                "rkind": np.array(rk, dtype=np.int64), "ridx": np.array(ri, dtype=np.int64),
-            })
-        return out
+        """One QP per independent block (:func:`dualarm.control.qdmc_qp.blocks`)."""
+        return blocks(self)
 
     def _warm_up(self) -> None:
         """Load (or compile) the kernel now, not in the first control sample; on copies, so no state changes."""
@@ -336,13 +214,8 @@ class QDMC(DMC):
         _qp.qdmc_kernel(p.F.copy(), p.I.copy(), np.zeros((self.P, self.ny)), np.zeros(self.ny))
 
     def _assemble(self) -> np.ndarray:
-        if self._G is None:
-            return np.ascontiguousarray(self._C_fixed)
-        nx = self.M * self.nu
-        mm = self.move_matrix_moves
-        GG = np.zeros((mm * self._G.shape[0], self._n))
-        GG[:, : mm * self.nu] = np.kron(np.eye(mm), self._G)
-        return np.ascontiguousarray(np.vstack([self._C_fixed, GG]))
+        """The constraint matrix of the daqp path, the move matrix's rows included (:func:`dualarm.control.qdmc_qp.assemble`)."""
+        return assemble(self)
 
     def update_move_matrix(self, G) -> None:
         """Replace G of ``|G du(k+j)| <= g`` (same shape), e.g. the Jacobian at the current joints."""

@@ -16,9 +16,11 @@ Order of one sample k (period T):
 For ``position`` outputs the torch orientation is commanded open loop: the
 desired orientation of the next sample, straight to IK.
 
-The loop's body is written once, in :mod:`dualarm.sim.loop`; this module
-builds the controllers, picks the runner (fused or stepwise) and turns the
-recorded arrays into a :class:`~dualarm.sim.result.ControllerRun`.
+The loop's body is written once, in :mod:`dualarm.sim.loop`; the
+controllers are built in :mod:`dualarm.sim.controllers` (which also says
+which runner a controller takes); this module runs the runner (fused or
+stepwise) and turns the recorded arrays into a
+:class:`~dualarm.sim.result.ControllerRun`.
 """
 
 from __future__ import annotations
@@ -26,12 +28,11 @@ from __future__ import annotations
 import math
 import threading
 from contextlib import contextmanager
-from functools import lru_cache
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from dualarm.control import DMC, PID, QDMC, _qp, tune_pid
+from dualarm.control import DMC, PID, QDMC, _qp
 from dualarm.control._kernels import HEADER, time_major
 from dualarm.coordination.estimator import MasterEndEstimator
 from dualarm.coordination.frames import rotation_angle
@@ -41,131 +42,16 @@ from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
 from dualarm.sim import loop
 from dualarm.sim._qdmc_fused import joint_move_matrix_into
 from dualarm.sim.cell import Cell, build_cell
+from dualarm.sim.controllers import (  # noqa: F401 - the controllers, importable from here as before
+    _ALIASES, ENGINES, _check_engine, _engine, _entries, _tuned, controller_outputs, fusable, joint_move_matrix, make_controller,
+    qdmc_limits,
+)
 from dualarm.sim.faults import faulted_cell, laser_fault_arrays, supervisor_events
 from dualarm.sim.identify import identify_step_response
 from dualarm.sim.result import ControllerRun, SimResult
 from dualarm.task.scenario import parse_controller
 
 SNAPSHOT_EVERY = 100
-
-
-def controller_outputs(name: str, scenario) -> str:
-    """'position' or 'pose' for a controller name such as ``qdmc:pose``."""
-    try:
-        _, outputs = parse_controller(name)
-    except ValueError as exc:
-        raise ConfigError(str(exc), "controller") from None
-    return outputs or scenario.dmc.outputs
-
-
-def make_controller(name: str, cell: Cell, a: np.ndarray):
-    """Build the named controller from the scenario and the identified (N, ny, ny) model."""
-    sc = cell.scenario
-    kind, _ = parse_controller(name)
-    ny = a.shape[1]
-    d = sc.dmc
-    if kind == "dmc":
-        return DMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha)
-    if kind == "qdmc":
-        return QDMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha, **qdmc_limits(cell, ny))
-    p = sc.pid
-    if p.tune:
-        a00 = np.ascontiguousarray(a[:, 0, 0], dtype=float)
-        kp, ki, kd, tf = _tuned(a00.tobytes(), cell.period_s)
-    else:
-        kp, ki, kd, tf = p.kp, p.ki, p.kd, None
-    du = np.full(ny, p.max_speed_m_s * cell.period_s)
-    if ny == 6:
-        # the rotational loops: the same gains (the servo response is the same), rate limit 1 rad/s
-        du[3:] = cell.period_s
-    return PID(kp, ki, kd, cell.period_s, n_axes=ny, derivative_filter_s=tf, du_max=du)
-
-
-@lru_cache(maxsize=32)
-def _tuned(step_response_bytes: bytes, period_s: float) -> tuple[float, float, float, float]:
-    """PID gains tuned for one axis's step response (see tune_pid), remembered per model.
-
-    Tuning costs about a second (hundreds of closed-loop evaluations); runs of
-    the same cell (a study varying the sensor, the DMC weights, ...) reuse it.
-    """
-    g = tune_pid(np.frombuffer(step_response_bytes, dtype=float).copy(), period_s)
-    return g.kp, g.ki, g.kd, g.derivative_filter_s
-
-
-def qdmc_limits(cell: Cell, ny: int) -> dict:
-    """The QDMC keyword arguments from the scenario's ``[limits]`` (task-frame units: m, rad)."""
-    lim = cell.scenario.limits
-    T = cell.period_s
-    kw: dict = {"slack_weight": lim.slack_weight}
-    if lim.slave_speed_m_s is not None or lim.slave_angular_speed_deg_s is not None:
-        du = np.full(ny, 1e30)  # no limit on an axis without one
-        if lim.slave_speed_m_s is not None:
-            du[:3] = lim.slave_speed_m_s * T
-        if ny == 6 and lim.slave_angular_speed_deg_s is not None:
-            du[3:] = math.radians(lim.slave_angular_speed_deg_s) * T
-        kw["du_max"] = du
-    for key, arg in (("workspace_min_mm", "u_min"), ("workspace_max_mm", "u_max"), ("output_min_mm", "y_min"), ("output_max_mm", "y_max")):
-        v = getattr(lim, key)
-        if v is not None:
-            full = np.full(ny, -1e30 if arg.endswith("min") else 1e30)
-            full[:3] = np.asarray(v) * 1e-3
-            kw[arg] = full
-    if lim.joint_velocity:
-        kw["move_matrix"] = np.zeros((6, ny))
-        kw["move_matrix_limit"] = np.full(6, cell.scenario.servo.max_velocity_rad_s * lim.joint_velocity_margin * T)
-    return kw
-
-
-def joint_move_matrix(cell: Cell, q, ny: int) -> np.ndarray:
-    """G with dq = G du: the slave's inverse Jacobian at q for task-frame moves (position, or position + rotation).
-
-    The fused loop's own arithmetic (:func:`dualarm.sim._qdmc_fused.joint_move_matrix_into`).
-    """
-    from dualarm.robot._kin_kernels import kin_table
-
-    consts, jtype, _ = kin_table(cell.slave, exact=True)
-    out = np.zeros((6, ny))
-    if not joint_move_matrix_into(consts, jtype, np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(cell.T_w_task, dtype=float),
-                                  np.zeros((6, 6)), out):
-        raise np.linalg.LinAlgError("the slave's Jacobian is singular")
-    return out
-
-
-#: closed-loop engines: "auto" fuses when the controller allows it; "compiled" and
-#: "python" are the former names of "fused" and "stepwise", still accepted
-ENGINES = ("auto", "fused", "stepwise", "compiled", "python")
-_ALIASES = {"compiled": "fused", "python": "stepwise"}
-
-
-def _check_engine(engine: str) -> str:
-    if engine not in ENGINES:
-        raise ConfigError(f"must be one of {', '.join(ENGINES)}, got {engine!r}", "engine")
-    return _ALIASES.get(engine, engine)
-
-
-def fusable(controller) -> bool:
-    """True if the fused runner can run this controller inside its compiled loop: DMC on its compiled workspace, PID, QDMC on its compiled solver."""
-    if type(controller) is DMC:
-        return controller._ws is not None
-    if type(controller) is QDMC:
-        return controller._pack is not None and (controller._G is None or controller._G.shape[0] == 6)
-    return type(controller) is PID
-
-
-def _engine(engine: str, controller) -> str:
-    use = _check_engine(engine)
-    if use == "stepwise":
-        return use
-    if fusable(controller):
-        return "fused"
-    if use == "fused":
-        raise ConfigError(
-            f"the fused loop runs DMC on its compiled backend, QDMC on its compiled solver and PID, not {type(controller).__name__}"
-            + (" with backend='numpy'" if type(controller) is DMC else " with solver='daqp'" if type(controller) is QDMC else "")
-            + "; use engine 'auto' or 'stepwise'",
-            "engine",
-        )
-    return "stepwise"
 
 
 def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "position", engine: str = "auto") -> ControllerRun:
@@ -414,36 +300,6 @@ def simulate(scenario, controllers: list | None = None, engine: str = "auto") ->
     """
     with single_thread_blas():
         return _simulate(scenario, controllers, engine)
-
-
-def _entries(items: list, scenario) -> list[tuple[str, object, str]]:
-    """(name, controller object or None for a built-in, outputs) per entry; names unique."""
-    out: list[tuple[str, object, str]] = []
-    names = [it for it in items if isinstance(it, str)]
-    if len(set(names)) != len(names):
-        raise ConfigError("controllers must not repeat", "controller")
-    taken = set(names)
-    for it in items:
-        if isinstance(it, str):
-            out.append((it, None, controller_outputs(it, scenario)))
-            continue
-        if not (callable(getattr(it, "reset", None)) and callable(getattr(it, "step", None))):
-            raise ConfigError(
-                f"{type(it).__name__} is neither a controller name nor an object with reset(y0, u0) and step(y_measured, reference)",
-                "controller",
-            )
-        base = getattr(it, "name", None) or "custom"
-        if not isinstance(base, str):
-            raise ConfigError(f"a controller's name must be a string, got {base!r}", "controller")
-        outputs = getattr(it, "outputs", None) or "position"
-        if outputs not in ("position", "pose"):
-            raise ConfigError(f"{base}: outputs must be 'position' or 'pose', got {outputs!r}", "controller")
-        name, i = base, 2
-        while name in taken:
-            name, i = f"{base}-{i}", i + 1
-        taken.add(name)
-        out.append((name, it, outputs))
-    return out
 
 
 def _simulate(scenario, controllers, engine) -> SimResult:

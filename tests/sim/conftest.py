@@ -1,4 +1,4 @@
-"""Shared by the simulation tests: the check of a run against its preset's golden file (tests/data/golden/)."""
+"""Shared by the simulation tests: the check of a run against its preset's golden file (tests/data/golden/), and the faults tests' short cell."""
 
 from __future__ import annotations
 
@@ -51,3 +51,42 @@ def check_golden():
         assert not diffs, f"{preset}: {len(diffs)} metrics off the golden file:\n" + "\n".join(diffs[:20])
 
     return check
+
+
+#: the faults tests' cell: the paper path, 800 samples of 1 ms, a noisy late laser, a vibrating master
+FAULT_CELL_SAMPLES = 800
+
+
+def _fault_cell(samples: int):
+    import math
+
+    from dualarm.sim.cell import build_cell
+    from dualarm.sim.identify import identify_step_response
+    from dualarm.task.scenario import scenario_from_dict
+
+    sc = scenario_from_dict({
+        "name": "faults-test", "seed": 3, "timing": {"samples": samples},
+        "sensor": {"latency_ms": 2.0, "noise_std_mm": 0.01, "deviation_filter_hz": 20.0},
+        "disturbance": {"vibration_amplitude_mm": 0.1, "vibration_frequency_hz": 2.0},
+        "run": {"controllers": ["dmc"]},
+    })
+    cell = build_cell(sc)
+    d = sc.dmc
+    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, d.model_length, d.identification_step_mm * 1e-3,
+                               cell.T_w_task[:3, :3], outputs="position", step_rad=math.radians(d.identification_step_deg))
+    return sc, cell, a
+
+
+@pytest.fixture(scope="session")
+def fault_base():
+    """(scenario, cell, DMC's step response) of a short paper-path cell with a noisy laser, built once for the faults tests.
+
+    Each test swaps the scenario's faults and supervisor into it (the cell's arms and plans do not depend on them).
+    """
+    return _fault_cell(FAULT_CELL_SAMPLES)
+
+
+@pytest.fixture(scope="session")
+def fault_base_long():
+    """As :func:`fault_base`, 1500 samples: past the sine's crest, where the slave's wrist bends back."""
+    return _fault_cell(1500)

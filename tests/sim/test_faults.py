@@ -1,14 +1,14 @@
 """Fault injection and the safety supervisor: every fault kind, both runners, the state machine, the brake, random schedules.
 
-A short paper-path cell (800 samples, 1 ms) with a noisy laser is built once;
-each test swaps the scenario's faults and supervisor into it (the cell's
-arms and plans do not depend on them) and runs DMC through ``run_loop``.
+A short paper-path cell (800 samples, 1 ms) with a noisy laser is built once
+(``fault_base`` in conftest.py); each test swaps the scenario's faults and
+supervisor into it (the cell's arms and plans do not depend on them) and runs
+DMC through ``run_loop``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
@@ -21,7 +21,6 @@ from dualarm.errors import ConfigError
 from dualarm.sim.cell import build_cell
 from dualarm.sim.closed_loop import make_controller, run_loop
 from dualarm.sim.faults import faulted_cell, fault_metrics, laser_fault_arrays, stop_time_law, supervisor_events
-from dualarm.sim.identify import identify_step_response
 from dualarm.task.scenario import FaultSpec, SupervisorSpec, load_scenario, scenario_from_dict
 
 K = 800
@@ -29,18 +28,8 @@ T = 1e-3
 
 
 @pytest.fixture(scope="module")
-def base():
-    sc = scenario_from_dict({
-        "name": "faults-test", "seed": 3, "timing": {"samples": K},
-        "sensor": {"latency_ms": 2.0, "noise_std_mm": 0.01, "deviation_filter_hz": 20.0},
-        "disturbance": {"vibration_amplitude_mm": 0.1, "vibration_frequency_hz": 2.0},
-        "run": {"controllers": ["dmc"]},
-    })
-    cell = build_cell(sc)
-    d = sc.dmc
-    a = identify_step_response(cell.slave_plant(), cell.q_slave_home, d.model_length, d.identification_step_mm * 1e-3,
-                               cell.T_w_task[:3, :3], outputs="position", step_rad=math.radians(d.identification_step_deg))
-    return sc, cell, a
+def base(fault_base):
+    return fault_base
 
 
 def run_with(base, faults, engine="fused", **sup):

@@ -12,14 +12,21 @@ It watches the laser's data and decides, every sample, what the slave may do:
     first-order mean of the tracked deviation, time constant
     :data:`MEAN_TIME_CONSTANT_S`), so that a long prediction never runs away;
 ``protective_stop``
-    the data is older than ``max_data_age`` or the slave's IK failed: the
-    slave's drives decelerate every joint to rest at a constant rate, all
-    joints together, the slowest at its acceleration limit
-    (:func:`brake_step`); commands stay finite and inside the joint limits.
+    the data is older than ``max_data_age``, or the slave's next joint
+    command must not be sent: its IK failed, or
+    :func:`dualarm.robot._command_check.command_check` finds a singularity
+    ahead (manipulability below ``min_manipulability`` at the target or
+    ``singularity_lookahead`` ahead), a command beyond the joint limits (the
+    target, or where the braked joints would come to rest, within
+    ``joint_limit_margin`` of a limit) or beyond the joint speed limit (a
+    target farther than ``max_command_lead`` at full speed): the slave's
+    drives decelerate every joint to rest at a constant rate, all joints
+    together, the slowest at its acceleration limit (:func:`brake_step`);
+    commands stay finite and inside the joint limits.
 
 Back to ``tracking`` after ``resume_after`` of good data (from a protective
-stop also only once the slave is at rest; a stop because of an IK failure
-is final, as is any stop with ``resume = false``).
+stop also only once the slave is at rest; a stop because of the command
+(IK, singularity, limits) is final, as is any stop with ``resume = false``).
 
 Frames are screened before the estimator sees them (:func:`screen_frame`):
 
@@ -56,9 +63,13 @@ from dualarm.coordination.estimator import AGE, DEV, HAS_FILT, UPDATES, deviatio
 TRACKING, HOLD, PROTECTIVE_STOP = 0, 1, 2
 STATE_NAMES = ("tracking", "hold", "protective_stop")
 #: why a transition happened (ControllerRun.supervisor_reason, 0 where none)
-R_NONE, R_STALE, R_DATA_AGE, R_IK, R_RESUMED = 0, 1, 2, 3, 4
+R_NONE, R_STALE, R_DATA_AGE, R_IK, R_RESUMED, R_SINGULAR, R_JOINT_LIMIT, R_SPEED = 0, 1, 2, 3, 4, 5, 6, 7
 REASONS = ("", "data stale", "data older than max_data_age_ms", "the slave's IK failed (a command beyond the limits)",
-           "good data for resume_after_ms")
+           "good data for resume_after_ms", "a singularity ahead (manipulability below min_manipulability)",
+           "a command beyond the joint limits (within joint_limit_margin_deg of a limit)",
+           "a command beyond the joint speed limit (farther than max_command_lead_ms at full speed)")
+#: the command checks' codes (dualarm.robot._command_check.CHECK_*) are these reasons less R_CHECK0
+R_CHECK0 = 4
 #: what happened to the frame delivered at a sample (ControllerRun.frame_flag)
 F_NONE, F_USED, F_GATED, F_FROZEN, F_REACQUIRED = 0, 1, 2, 3, 4
 #: time constant of the deviation's slow mean, toward which a hold decays (s)
@@ -68,18 +79,23 @@ MEAN_TIME_CONSTANT_S = 0.5
 S_STATE, S_GOOD, S_DELIV, S_SAME, S_MOVED, S_REJ_RUN, S_CONS = 0, 1, 2, 3, 4, 5, 6
 S_LASTF, S_LASTTS, S_REJD, S_MEAN, S_DECEL = 7, 10, 13, 16, 19
 S_DECEL_SET, S_AT_REST, S_PENDING, S_FINAL, S_HAS_LAST = 25, 26, 27, 28, 29
-SUP_SIZE = 30
+#: the first command stop's joint (-1: none) and the value that failed its check (manipulability, rad, s)
+S_WHY_J, S_WHY_V = 30, 31
+SUP_SIZE = 32
 #: the settings array (float64): max data age (samples), stale after (samples), resume after (samples),
 #: resume (0/1), hold decay (s), gate sigma, gate floor (m), gate growth (m/s), reacquire frames,
-#: freeze frames, laser noise std (m), period (s)
+#: freeze frames, laser noise std (m), period (s); the command checks: min manipulability, its look-ahead (s),
+#: joint limit margin (rad), max command lead (s)
 C_MAX_AGE, C_STALE, C_RESUME, C_RESUME_ON, C_DECAY, C_SIGMA, C_FLOOR, C_GROWTH, C_REACQ, C_FREEZE, C_NOISE, C_T = range(12)
-CFG_SIZE = 12
+C_MIN_W, C_LOOK, C_MARGIN, C_LEAD = 12, 13, 14, 15
+CFG_SIZE = 16
 
 
 def supervisor_state() -> np.ndarray:
     """A fresh state: tracking, nothing delivered yet."""
     s = np.zeros(SUP_SIZE)
     s[S_DELIV] = -1.0
+    s[S_WHY_J] = -1.0
     return s
 
 
@@ -100,6 +116,10 @@ def supervisor_settings(spec, period_s: float, latency_samples: int, every: int,
     cfg[C_FREEZE] = spec.freeze_frames
     cfg[C_NOISE] = noise_std_m
     cfg[C_T] = T
+    cfg[C_MIN_W] = spec.min_manipulability
+    cfg[C_LOOK] = spec.singularity_lookahead_ms * 1e-3
+    cfg[C_MARGIN] = math.radians(spec.joint_limit_margin_deg)
+    cfg[C_LEAD] = spec.max_command_lead_ms * 1e-3
     return cfg
 
 
@@ -220,14 +240,19 @@ def hold_forecast_into(sup, cfg, est, h, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def enter_stop(sup, reason):  # pragma: no cover - compiled
-    """A protective stop from the actuation (``reason``: R_IK makes it final); reported at the next sample."""
+def enter_stop(sup, reason, joint=-1, value=0.0):  # pragma: no cover - compiled
+    """A protective stop from the actuation, final (the command could not be sent: R_IK, R_SINGULAR, R_JOINT_LIMIT, R_SPEED); reported at the next sample.
+
+    ``joint`` and ``value``: what failed the command check (kept for the first such stop).
+    """
     if sup[S_STATE] != PROTECTIVE_STOP:
         sup[S_PENDING] = reason
+    if sup[S_FINAL] == 0.0:
+        sup[S_WHY_J] = joint
+        sup[S_WHY_V] = value
     sup[S_STATE] = PROTECTIVE_STOP
     sup[S_DECEL_SET] = 0.0
-    if reason == R_IK:
-        sup[S_FINAL] = 1.0
+    sup[S_FINAL] = 1.0
 
 
 @njit(cache=True, nogil=True)

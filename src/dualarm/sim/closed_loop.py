@@ -37,7 +37,7 @@ from dualarm.control._kernels import HEADER, time_major
 from dualarm.coordination.estimator import MasterEndEstimator
 from dualarm.coordination.frames import rotation_angle
 from dualarm.coordination.sensor import LaserSensor
-from dualarm.coordination.supervisor import F_FROZEN, F_GATED, F_REACQUIRED, supervisor_settings
+from dualarm.coordination.supervisor import F_FROZEN, F_GATED, F_REACQUIRED, S_FINAL, S_WHY_J, S_WHY_V, supervisor_settings
 from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
 from dualarm.sim import loop
 from dualarm.sim._qdmc_fused import joint_move_matrix_into
@@ -197,6 +197,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
                  "qp_iterations": qp_iteration_stats(it)}
     m = n_ok
     to_task = cell.world_to_task
+    why = (int(st.sup[S_WHY_J]), float(st.sup[S_WHY_V])) if supervised and st.sup[S_FINAL] != 0.0 else None
     return ControllerRun(
         controller=name,
         t_s=np.arange(m) * T,
@@ -224,8 +225,9 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         supervisor_state=rc.sup_state[:m].copy() if supervised else None,
         supervisor_reason=rc.sup_reason[:m].copy() if supervised else None,
         frame_flag=rc.frame_flag[:m].copy() if supervised else None,
-        events=supervisor_events(cell.scenario, np.arange(m) * T, rc.sup_state[:m], rc.sup_reason[:m], rc.frame_flag[:m])
+        events=supervisor_events(cell.scenario, np.arange(m) * T, rc.sup_state[:m], rc.sup_reason[:m], rc.frame_flag[:m], why)
         if supervised else [],
+        supervisor_why=why,
     )
 
 

@@ -22,7 +22,16 @@ import math
 import numpy as np
 
 from dualarm.coordination.sensor import MODE_BLACKOUT, MODE_FREEZE
-from dualarm.coordination.supervisor import F_FROZEN, F_GATED, REASONS, STATE_NAMES
+from dualarm.coordination.supervisor import (
+    F_FROZEN,
+    F_GATED,
+    R_IK,
+    R_JOINT_LIMIT,
+    R_SINGULAR,
+    R_SPEED,
+    REASONS,
+    STATE_NAMES,
+)
 from dualarm.errors import ConfigError
 
 #: the seed stream of the outliers' draws (added to the scenario's seed)
@@ -159,9 +168,24 @@ def _fault_detail(i: int, f) -> str:
     return f"faults[{i}] {f.kind}{extra}"
 
 
-def supervisor_events(sc, t_s: np.ndarray, state: np.ndarray, reason: np.ndarray, frame_flag: np.ndarray) -> list[dict]:
+def reason_text(r: int, why: tuple | None = None) -> str:
+    """A transition's reason (supervisor.REASONS), and for a stop because of the command what failed its check (``why`` = (joint, value))."""
+    text = REASONS[r]
+    if why is None or r not in (R_IK, R_SINGULAR, R_JOINT_LIMIT, R_SPEED):
+        return text
+    j, v = why
+    detail = {
+        R_IK: lambda: f"residual {v:.1e}",
+        R_SINGULAR: lambda: f"manipulability {v:.2e}",
+        R_JOINT_LIMIT: lambda: f"joint {j + 1} at {math.degrees(v):.2f} deg",
+        R_SPEED: lambda: f"joint {j + 1} {v * 1e3:.0f} ms away at its speed limit",
+    }[r]()
+    return f"{text}: {detail}"
+
+
+def supervisor_events(sc, t_s: np.ndarray, state: np.ndarray, reason: np.ndarray, frame_flag: np.ndarray, why: tuple | None = None) -> list[dict]:
     """events.json's list, in time order: {"t_s", "kind", "detail"} for every fault start and end, every supervisor transition
-    (with its reason) and, per second with any, the frames the supervisor rejected."""
+    (with its reason, see :func:`reason_text`) and, per second with any, the frames the supervisor rejected."""
     ev: list[tuple[float, int, dict]] = []
     n = len(t_s)
     end_t = float(t_s[-1]) if n else 0.0
@@ -175,7 +199,7 @@ def supervisor_events(sc, t_s: np.ndarray, state: np.ndarray, reason: np.ndarray
     if n:
         for k in np.flatnonzero(np.diff(state.astype(np.int64))) + 1:
             r = int(reason[k])
-            detail = f"{STATE_NAMES[int(state[k - 1])]} -> {STATE_NAMES[int(state[k])]}" + (f": {REASONS[r]}" if r else "")
+            detail = f"{STATE_NAMES[int(state[k - 1])]} -> {STATE_NAMES[int(state[k])]}" + (f": {reason_text(r, why)}" if r else "")
             ev.append((float(t_s[k]), 2, {"t_s": float(t_s[k]), "kind": "supervisor", "detail": detail}))
         sec = np.floor(t_s + 1e-9).astype(np.int64)
         for s in np.unique(sec):
@@ -211,7 +235,8 @@ def fault_metrics(sc, run, period_s: float) -> dict:
     reason = run.supervisor_reason
     out = {
         "transitions": [
-            {"t_s": float(t_s[k]), "from": STATE_NAMES[int(st[k - 1])], "to": STATE_NAMES[int(st[k])], "reason": REASONS[int(reason[k])]}
+            {"t_s": float(t_s[k]), "from": STATE_NAMES[int(st[k - 1])], "to": STATE_NAMES[int(st[k])],
+             "reason": reason_text(int(reason[k]), run.supervisor_why)}
             for k in ks
         ],
         "time_in_state_s": {name: float(np.sum(st == c) * T) for c, name in enumerate(STATE_NAMES)},
@@ -277,4 +302,6 @@ def stop_warnings(controllers: dict) -> list[str]:
     return out
 
 
-__all__ = ["check_faults", "fault_metrics", "faulted_cell", "laser_fault_arrays", "stop_time_law", "stop_warnings", "supervisor_events"]
+__all__ = [
+    "check_faults", "fault_metrics", "faulted_cell", "laser_fault_arrays", "reason_text", "stop_time_law", "stop_warnings", "supervisor_events",
+]

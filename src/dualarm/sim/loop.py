@@ -62,9 +62,10 @@ from dualarm.coordination.estimator import DEV, DEV_R, deviation_at_into, estima
 from dualarm.coordination.frames import exp_so3_into, log_so3_into, mul3_into, mul3t_into, mul4_into, to_task_into
 from dualarm.coordination.sensor import ACQUIRED, laser_frame
 from dualarm.coordination.supervisor import (  # noqa: F401 - the supervisor region (see observe, actuate); SUP_SIZE, supervisor_state as before
-    F_NONE, F_REACQUIRED, F_USED, PROTECTIVE_STOP, R_IK, S_STATE, SUP_SIZE, TRACKING, brake_step, deliver_newest, enter_stop,
-    hold_forecast_into, screen_frame, supervise, supervisor_settings, supervisor_state,
+    C_LEAD, C_LOOK, C_MARGIN, C_MIN_W, F_NONE, F_REACQUIRED, F_USED, PROTECTIVE_STOP, R_CHECK0, R_IK, S_STATE, SUP_SIZE, TRACKING,
+    brake_step, deliver_newest, enter_stop, hold_forecast_into, screen_frame, supervise, supervisor_settings, supervisor_state,
 )
+from dualarm.robot._command_check import CHECK_OK, command_check
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into
 from dualarm.robot.servo import servo_step
 from dualarm.sim._qdmc_fused import qdmc_fused_step, qdmc_record
@@ -241,8 +242,15 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
     # ---- end of the supervisor region
     ok, res = arm_ik_into(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, q_s, IK_TOL, IK_ITERATIONS, q_new)
     if not ok and supervised:  # supervisor region: an unreachable command stops the slave for good
-        enter_stop(st.sup, R_IK)
+        enter_stop(st.sup, R_IK, -1, res)
         return _brake(k, pl, st, rc)
+    if supervised:  # supervisor region: so does a target that must not be sent (a singularity ahead, beyond the limits)
+        sc = pl.sup_cfg
+        chk, joint, value = command_check(pl.s_consts, pl.s_jtype, pl.s_qlim, q_s, st.qd_s, q_new, amax, vmax, sc[C_MIN_W], sc[C_LOOK],
+                                          sc[C_MARGIN], sc[C_LEAD], st.sup_J, st.sup_JJ, st.sup_q)
+        if chk != CHECK_OK:
+            enter_stop(st.sup, R_CHECK0 + chk, joint, value)
+            return _brake(k, pl, st, rc)
     if not ok:
         fail[0] = k + 1
         fail[1] = res
@@ -401,5 +409,5 @@ drop_stale(
     observe,
     __file__,
     ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/sensor.py",
-     "coordination/supervisor.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/servo.py", "control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "sim/_qdmc_fused.py", "sim/loop_data.py"],
+     "coordination/supervisor.py", "robot/_command_check.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/servo.py", "control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "sim/_qdmc_fused.py", "sim/loop_data.py"],
 )

@@ -62,7 +62,8 @@ State = namedtuple(
         "est",  # the estimator's state
         "y", "ref", "u", "q_new",  # controller input and output, the IK's solution
         "fail", "steps",  # why a run stopped; controller steps taken
-        "laser_last", "sup",  # the supervisor region: the laser's last frame (a frozen laser repeats it), the supervisor's state
+        "laser_last", "sup",  # the supervisor region: the laser's last frame (a frozen laser repeats it), the supervisor's state,
+        "sup_J", "sup_JJ", "sup_q",  # and the command check's scratch (Jacobian (6, n), 6x6, a posture)
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -181,6 +182,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
         np.zeros(ny), np.zeros((P, ny)), np.zeros(ny), np.zeros(6),
         np.zeros(5), np.zeros(1, dtype=np.int64),
         sensor.last_frame, supervisor_state() if faults is not None else np.zeros(SUP_SIZE),
+        np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(6),
     )
     rc = Record(
         np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),

@@ -49,6 +49,9 @@ class ControllerRun:
     frame_flag: np.ndarray | None = None
     #: events.json's list: {"t_s", "kind", "detail"} (fault_start, fault_end, supervisor, rejected_frames)
     events: list = field(default_factory=list)
+    #: what failed the first command check of a final protective stop: (joint index or -1, value), or None
+    #: (value: the IK's residual, the manipulability, a joint position (rad) or the time at full speed (s))
+    supervisor_why: tuple | None = None
 
     @property
     def error(self) -> np.ndarray:

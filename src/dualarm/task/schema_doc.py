@@ -140,6 +140,10 @@ DESCRIPTIONS: dict[str, str] = {
     "supervisor.gate_growth_mm_s": "the gate's standard deviation: growth with the data's age (mm/s)",
     "supervisor.reacquire_frames": "this many rejected frames in a row that agree: a real step (a slip), taken",
     "supervisor.freeze_frames": "this many bit-identical frames in a row: a frozen laser (stale data)",
+    "supervisor.min_manipulability": "protective stop when the slave's Yoshikawa manipulability at its next joint target, or that target carried singularity_lookahead_ms ahead at the joints' speed, is below this (a singularity ahead; 0: no check)",
+    "supervisor.singularity_lookahead_ms": "how far ahead the singularity check looks, at the joints' present speed (ms)",
+    "supervisor.joint_limit_margin_deg": "protective stop when the slave's next joint target, or where its joints would come to rest if braked now, is within this of a joint limit (deg)",
+    "supervisor.max_command_lead_ms": "protective stop when the slave's next joint target is farther from a joint than it moves in this time at its speed limit (ms)",
 }
 
 _SECTIONS = [

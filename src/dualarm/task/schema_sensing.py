@@ -208,10 +208,15 @@ class SupervisorSpec(_Model):
     States: tracking; hold (data older than the laser's latency + period +
     ``stale_after_ms`` but younger than ``max_data_age_ms``: the forecast
     decays toward the plan plus the deviation's slow mean with
-    ``hold_decay_ms``); protective_stop (data older than ``max_data_age_ms``
-    or the slave's IK failed: the slave's drives decelerate to rest within
-    their acceleration limits); back to tracking after ``resume_after_ms``
-    of good data (``resume = false``: stay stopped).  A frame whose
+    ``hold_decay_ms``); protective_stop (data older than ``max_data_age_ms``,
+    or the slave's next joint command must not be sent: its IK failed, the
+    manipulability at the target or ``singularity_lookahead_ms`` ahead is
+    below ``min_manipulability`` (0: no check), the target or where the
+    braked joints would rest is within ``joint_limit_margin_deg`` of a joint
+    limit, or the target is farther than ``max_command_lead_ms`` at the
+    joints' speed limit: the slave's drives decelerate to rest within their
+    acceleration limits; a stop for the command is final); back to tracking
+    after ``resume_after_ms`` of good data (``resume = false``: stay stopped).  A frame whose
     innovation exceeds ``gate_sigma`` standard deviations is rejected; the
     standard deviation is sqrt(noise^2 + gate_floor_mm^2 + (gate_growth_mm_s x
     data age)^2).  ``reacquire_frames`` consecutive rejected frames that
@@ -231,3 +236,8 @@ class SupervisorSpec(_Model):
     gate_growth_mm_s: Annotated[float, Field(ge=0)] = 5.0
     reacquire_frames: Annotated[int, Field(ge=1)] = 3
     freeze_frames: Annotated[int, Field(ge=2)] = 3
+    #: the Yoshikawa manipulability the cell's path check also asks for (robot.postures.MIN_MANIPULABILITY)
+    min_manipulability: Annotated[float, Field(ge=0)] = 1e-3
+    singularity_lookahead_ms: Annotated[float, Field(ge=0)] = 100.0
+    joint_limit_margin_deg: Annotated[float, Field(ge=0)] = 1.0
+    max_command_lead_ms: PositiveFloat = 100.0

@@ -66,7 +66,17 @@ class Cell:
         s = self.scenario.servo
         return JointServo(6, s.natural_frequency_hz, s.damping, self.period_s, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
 
+    @property
+    def physics(self) -> bool:
+        """True when the arms are rigid-body dynamics (``[plant] kind = "mujoco"``)."""
+        return self.scenario.plant.kind == "mujoco"
+
     def slave_plant(self) -> ArmPlant:
+        """The slave under its joint servos, or in MuJoCo under its drives (the physics plant)."""
+        if self.physics:
+            from dualarm.sim.physics_stage import physics_arm
+
+            return ArmPlant(self.slave, physics_arm(self, "slave", self.q_slave_home))
         return ArmPlant(self.slave, self.servo())
 
     def master_plant(self) -> ArmPlant:

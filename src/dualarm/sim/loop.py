@@ -259,6 +259,8 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
         fail[4] = T_cmd[2, 3]
         return IK_FAILED
     _copy_rows(q_new, rc.q_s_cmd[k])
+    if pl.cfg_i[5] != 0:  # a physics plant moves the joints (run_stepwise calls it next)
+        return OK
     servo_step(q_s, st.qd_s, q_new, phi, gam, vmax, amax, T, limited)
     servo_step(st.q_m, st.qd_m, pl.q_ff[k], phi, gam, vmax, amax, T, limited)
     return OK
@@ -269,8 +271,9 @@ def _brake(k, pl, st, rc):  # pragma: no cover - compiled
     """Supervisor region: the slave decelerates to rest (:func:`~dualarm.coordination.supervisor.brake_step`), the master goes on."""
     q_s = st.q_s
     brake_step(st.sup, q_s, st.qd_s, pl.amax, pl.s_qlim, pl.cfg_f[0])
-    _copy_rows(q_s, rc.q_s_cmd[k])
-    servo_step(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[0], st.limited)
+    _copy_rows(q_s, rc.q_s_cmd[k])  # with a physics plant: the braked posture is the slave's set-point
+    if pl.cfg_i[5] == 0:
+        servo_step(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[0], st.limited)
     return OK
 
 
@@ -335,7 +338,8 @@ def run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, 
     return observe(K, pl, st, rc)
 
 
-def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshots=None, snap_every: int = 100, name: str = "controller") -> int:
+def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshots=None, snap_every: int = 100, name: str = "controller",
+                 plant=None) -> int:
     """Every sample from Python: :func:`observe`, ``controller.step(y, reference)``, :func:`actuate`.
 
     ``before_step(q_slave)``, if given, runs before each step (QDMC's
@@ -343,7 +347,10 @@ def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshot
     snap_err) for a DMC on its compiled workspace: its predictions are read
     as :func:`run_fused` reads them; otherwise a controller with
     ``prediction`` gives ``next_prediction`` and, every ``snap_every``
-    samples, ``prediction[:, :3]`` into ``snapshots``.  Returns the status.
+    samples, ``prediction[:, :3]`` into ``snapshots``.  ``plant``: a
+    physics stage (:class:`~dualarm.sim.physics_stage.CellPhysics`) whose
+    ``advance(k, st, rc)`` moves both arms after each :func:`actuate`
+    (``Plan.cfg_i[5]`` = 1 leaves the joints to it).  Returns the status.
     """
     K = rc.reference.shape[0] - 1
     ny = st.u.shape[0]
@@ -370,6 +377,8 @@ def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshot
         status = actuate(k, pl, st, rc)
         if status != OK:
             return status
+        if plant is not None:
+            plant.advance(k, st, rc)
     return observe(K, pl, st, rc)
 
 

@@ -52,6 +52,12 @@ class ControllerRun:
     #: what failed the first command check of a final protective stop: (joint index or -1, value), or None
     #: (value: the IK's residual, the manipulability, a joint position (rad) or the time at full speed (s))
     supervisor_why: tuple | None = None
+    #: the physics plant only (None on the kinematic plant): joint torques the drives applied
+    #: at the end of each period, (K+1, 6) N m (N for a prismatic joint), row 0 the torques
+    #: holding the arm at its start; the torque limits {"slave": (6,), "master": (6,)}
+    torque_slave: np.ndarray | None = None
+    torque_master: np.ndarray | None = None
+    torque_limits: dict | None = None
 
     @property
     def error(self) -> np.ndarray:

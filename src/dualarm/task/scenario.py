@@ -36,6 +36,7 @@ from dualarm.task.schema_control import (  # noqa: F401
     parse_controller,
 )
 from dualarm.task.schema_paths import PaperPath, SeamPath, TimingSpec  # noqa: F401
+from dualarm.task.schema_plant import DynamicsSpec, PlantSpec  # noqa: F401
 from dualarm.task.schema_sensing import (  # noqa: F401
     _FAULT_REQUIRED,
     FAULT_KEYS,
@@ -64,6 +65,7 @@ class Scenario(_Model):
     master: ArmSpec = ArmSpec()
     slave: ArmSpec = ArmSpec()
     servo: ServoSpec = ServoSpec()
+    plant: PlantSpec = PlantSpec()
     frames: FramesSpec = FramesSpec()
     sensor: SensorSpec = SensorSpec()
     dmc: DMCSpec = DMCSpec()

@@ -11,6 +11,7 @@ from pydantic import Field, field_validator, model_validator
 
 from dualarm.robot.models import MODEL_NAMES
 from dualarm.task.schema_base import Pose, PositiveFloat, _Model
+from dualarm.task.schema_plant import DynamicsSpec
 
 
 class DHRow(_Model):
@@ -39,6 +40,8 @@ class ArmSpec(_Model):
     #: model's documented posture (:data:`dualarm.robot.models.HOME_POSTURES_DEG`),
     #: for a custom table the best-conditioned posture in its joint ranges
     home_q_deg: Annotated[list[float], Field(min_length=6, max_length=6)] | None = None
+    #: rigid-body data for the physics plant (``[plant] kind = "mujoco"``)
+    dynamics: DynamicsSpec = DynamicsSpec()
 
     @field_validator("model")
     @classmethod

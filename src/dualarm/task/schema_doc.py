@@ -127,6 +127,21 @@ DESCRIPTIONS: dict[str, str] = {
     "faults.latency_ms": "latency_spike: the frames acquired in the window arrive this late (ms)",
     "faults.probability": "outliers: chance that a frame in the window is off (0..1), seeded",
     "faults.magnitude_mm": "outliers: how far off, in a random direction (mm)",
+    "ARM.dynamics": "the arm's rigid-body data for the physics plant (the table below)",
+    "ARM.dynamics.mass_kg": "link masses (kg), 6 values",
+    "ARM.dynamics.com_m": "centres of mass (m), 6 rows [x, y, z] in each link's DH frame",
+    "ARM.dynamics.inertia_kg_m2": "principal moments of inertia about each centre of mass (kg m^2), 6 rows [Ixx, Iyy, Izz] along the link frame's axes",
+    "ARM.dynamics.armature_kg_m2": "motor inertia reflected through the gear, Jm G^2 (kg m^2; kg for a prismatic joint)",
+    "ARM.dynamics.damping_N_m_s_rad": "viscous friction at the joint, B G^2 (N m s/rad)",
+    "ARM.dynamics.coulomb_N_m": "Coulomb friction at the joint (N m; N for a prismatic joint)",
+    "ARM.dynamics.torque_limit_N_m": "joint torque limits, symmetric (N m; N for a prismatic joint)",
+    "plant.kind": '`"kinematic"`: ideal joint servos (`[servo]`); `"mujoco"`: both arms as rigid-body dynamics (MuJoCo) under torque-limited PD drives with gravity compensation (the master with inverse-dynamics feedforward of its plan); runs in the stepwise loop',
+    "plant.substeps": "mujoco: physics steps per control period",
+    "plant.integrator": '`"implicitfast"`, `"Euler"`, `"implicit"` or `"RK4"` (MuJoCo\'s)',
+    "plant.drive": '`"pd"`: PD + gravity compensation; `"computed_torque"`: M(q) times the servo law plus c + g, every physics step (each joint exactly the kinematic servo: a check)',
+    "plant.bandwidth_hz": "drive bandwidth (Hz): gains kp = J wn^2, kv = 2 zeta wn J from each joint's reflected inertia J at home; default `servo.natural_frequency_hz`",
+    "plant.damping": "drive damping ratio zeta; default `servo.damping`",
+    "plant.friction": "false: no viscous or Coulomb friction",
     "faults.offset_mm": "master_jump: the workpiece's slip in the gripper (mm, workpiece frame), from start_s on",
     "faults.decel_s": "master_stop: time to rest along the path (s); default the seam's ramp (speed / accel), 0.1 s on the paper path",
     "supervisor.enabled": "run the safety supervisor; default: when there are faults",
@@ -152,7 +167,9 @@ _SECTIONS = [
     ("path (paper)", S.PaperPath),
     ("path (seam)", S.SeamPath),
     ("master / slave", S.ArmSpec),
+    ("master / slave dynamics", S.DynamicsSpec),
     ("servo", S.ServoSpec),
+    ("plant", S.PlantSpec),
     ("frames", S.FramesSpec),
     ("sensor", S.SensorSpec),
     ("dmc", S.DMCSpec),
@@ -175,6 +192,8 @@ def _type(f) -> str:
         return "list of strings"
     if "Literal" in t:
         return "string"
+    if "DynamicsSpec" in t:
+        return "table (below)"
     if "Pose" in t:
         return "{xyz_m, rpy_deg}"
     if "DHRow" in t:
@@ -194,7 +213,7 @@ def _type(f) -> str:
 def _default(f) -> str:
     d = f.default
     if isinstance(d, BaseModel):
-        d = d.model_dump()
+        d = {k: v for k, v in d.model_dump().items() if v is not None}
     if d is None:
         return "none"
     if f.is_required():
@@ -209,6 +228,8 @@ def _key(section: str, name: str) -> str:
         return f"path({section[6:-1]}).{name}"
     if section == "master / slave":
         return f"ARM.{name}"
+    if section == "master / slave dynamics":
+        return f"ARM.dynamics.{name}"
     return f"{section}.{name}"
 
 
@@ -250,6 +271,7 @@ def markdown() -> str:
                 "path (paper)": "`[path]` on the paper path",
                 "path (seam)": "`[path]` on a seam",
                 "master / slave": "`[master]` and `[slave]`",
+                "master / slave dynamics": "`[master.dynamics]` and `[slave.dynamics]`",
                 "faults": "`[[faults]]` (a list of tables, one per fault)",
             }.get(section, f"`[{section}]`")
             lines += ["", f"## {title}", "", "| key | type | default | meaning |", "| --- | --- | --- | --- |"]

@@ -1,0 +1,202 @@
+"""One arm as rigid-body dynamics in MuJoCo under its own joint drives: the physics plant.
+
+:class:`PhysicsArm` has the joint servo's interface (``reset(q)``,
+``step(q_cmd) -> q``, ``q``, ``qd``) plus ``torque``, so it can stand where
+a :class:`~dualarm.robot.servo.JointServo` stands (the identification's
+:class:`~dualarm.sim.plant.ArmPlant`, the closed loop, a robot emulator).
+
+The drive (what the robot's own controller does), per joint i:
+
+``tau_i = kp_i (q_cmd_i - q_i) - kv_i qd_i + g_i(q) + tau_ff_i``, clamped to
+the joint's torque limit,
+
+* ``kp_i = J_i wn^2``, ``kv_i = 2 zeta wn J_i`` from the reflected inertia
+  ``J_i = M_ii(q_home)`` (link inertia seen by the joint plus armature) for
+  a stated bandwidth ``wn = 2 pi f`` (default: the scenario's servo
+  natural frequency and damping), so a joint alone behaves like the
+  kinematic plant's second-order servo;
+* ``g(q)``: gravity compensation (exact, MuJoCo's ``gravcomp``);
+* ``tau_ff``: inverse-dynamics feedforward ``M(q) qdd + c(q, qd) + B qd +
+  kv qd`` of a planned motion (the master; :meth:`PhysicsArm.feedforward`).
+
+The set-point (and the feedforward) is held over a control period; the
+drive law itself is MuJoCo's position actuator, evaluated at every physics
+step (``substeps`` per period, as a real drive's inner loop runs faster than
+the motion controller), with its damping integrated implicitly
+(``implicitfast``).  ``drive = "computed_torque"`` replaces it by
+``tau = M(q) (wn^2 (q_cmd - q) - 2 zeta wn qd) + c(q, qd) + g(q)`` at every
+physics step: each joint then is exactly the kinematic plant's servo
+(used to check the physics plant against the kinematic one).
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from dualarm.errors import ConfigError
+from dualarm.plant.mjcf import build_model
+
+DRIVES = ("pd", "computed_torque")
+
+
+class PhysicsArm:
+    """One arm (an :class:`~dualarm.robot.dynamics.ArmDynamics`) in MuJoCo, driven at the control period ``period_s``.
+
+    ``substeps`` physics steps per period (timestep ``period_s / substeps``),
+    ``integrator`` (MuJoCo's), drive bandwidth ``bandwidth_hz`` and damping
+    ratio ``damping``, gains from the reflected inertia at ``q_home`` (rad;
+    m for prismatic joints), ``friction`` False for an arm without viscous
+    and Coulomb friction, ``drive`` "pd" or "computed_torque".
+    """
+
+    def __init__(self, dyn, period_s: float, q_home, substeps: int = 2, integrator: str = "implicitfast", bandwidth_hz: float = 8.0,
+                 damping: float = 0.7, friction: bool = True, drive: str = "pd"):
+        if drive not in DRIVES:
+            raise ConfigError(f"unknown drive {drive!r}; choose one of {', '.join(DRIVES)}", "plant.drive")
+        if int(substeps) < 1:
+            raise ConfigError(f"must be >= 1, got {substeps}", "plant.substeps")
+        self.dyn = dyn
+        self.n = dyn.n
+        self.period_s = float(period_s)
+        self.substeps = int(substeps)
+        self.drive = drive
+        ct = drive == "computed_torque"
+        self.model, self.regularised = build_model(dyn, self.period_s / self.substeps, integrator, friction, gravity_compensation=not ct)
+        self.data = mujoco.MjData(self.model)
+        self._scratch = mujoco.MjData(self.model)
+        n = self.n
+        self.wn = 2 * math.pi * float(bandwidth_hz)
+        self.zeta = float(damping)
+        self.torque_limit = np.asarray(dyn.torque_limit, dtype=float).copy()
+        #: reflected inertia per joint at home (kg m^2), the drive gains (N m/rad, N m s/rad)
+        self.reflected_inertia = np.diag(self.mass_matrix(q_home)).copy()
+        self.kp = self.reflected_inertia * self.wn**2
+        self.kv = 2 * self.zeta * self.wn * self.reflected_inertia
+        m = self.model
+        if not ct:
+            m.actuator_gainprm[:n, 0] = self.kp
+            m.actuator_biasprm[:n, 1] = -self.kp
+            m.actuator_biasprm[:n, 2] = -self.kv
+        else:
+            m.actuator_gainprm[:n, 0] = 0.0
+            m.actuator_biasprm[:n, :3] = 0.0
+        self._ct_cmd = np.zeros(n)
+        self._M = np.zeros((n, n))
+        self._tau = np.zeros(n)
+        self.reset(q_home)
+
+    # ------------------------------------------------------------ state
+    @property
+    def q(self) -> np.ndarray:
+        """Joint positions (rad; m), a copy."""
+        return self.data.qpos.copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        """Joint velocities (rad/s; m/s), a copy."""
+        return self.data.qvel.copy()
+
+    @property
+    def torque(self) -> np.ndarray:
+        """Joint torques (N m; N) the drives applied in the last physics step (servo + feedforward + gravity compensation, clamped)."""
+        return self.data.qfrc_actuator.copy()
+
+    @property
+    def limited(self) -> np.ndarray:
+        """Which joints were at their torque limit in the last physics step."""
+        return np.abs(self.data.qfrc_actuator) >= self.torque_limit * (1 - 1e-9)
+
+    def reset(self, q, qd=None) -> None:
+        """At rest (or at velocity ``qd``) at ``q``, the drives' set-point there."""
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[:] = np.asarray(q, dtype=float)
+        if qd is not None:
+            d.qvel[:] = np.asarray(qd, dtype=float)
+        d.ctrl[: self.n] = d.qpos
+        mujoco.mj_forward(self.model, d)
+
+    # ------------------------------------------------------------ dynamics
+    def mass_matrix(self, q) -> np.ndarray:
+        """Joint-space inertia M(q) (n, n), armature included."""
+        s = self._scratch
+        s.qpos[:] = np.asarray(q, dtype=float)
+        mujoco.mj_fwdPosition(self.model, s)
+        M = np.zeros((self.n, self.n))
+        mujoco.mj_fullM(self.model, s, M)
+        return M
+
+    def gravity(self, q) -> np.ndarray:
+        """Gravity torques g(q) (N m): what holds the arm still at ``q``."""
+        s = self._scratch
+        s.qpos[:] = np.asarray(q, dtype=float)
+        s.qvel[:] = 0.0
+        mujoco.mj_fwdPosition(self.model, s)
+        mujoco.mj_fwdVelocity(self.model, s)
+        return s.qfrc_bias.copy()
+
+    def feedforward(self, q, qd, qdd) -> np.ndarray:
+        """Inverse dynamics of a planned motion, rows (k, n): ``M qdd + c(q, qd) + B qd + kv qd`` (gravity: the drive's own)."""
+        q, qd, qdd = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (q, qd, qdd))
+        out = np.empty_like(q)
+        s, m = self._scratch, self.model
+        res = np.zeros(self.n)
+        for k in range(len(q)):
+            s.qpos[:] = q[k]
+            s.qvel[:] = qd[k]
+            mujoco.mj_fwdPosition(m, s)
+            mujoco.mj_fwdVelocity(m, s)
+            mujoco.mj_mulM(m, s, res, qdd[k])
+            g = self.gravity_of(s)
+            out[k] = res + s.qfrc_bias - g + m.dof_damping * qd[k] + self.kv * qd[k]
+        return out
+
+    def gravity_of(self, s) -> np.ndarray:
+        """Gravity torques of data ``s`` after its position stage: qfrc_bias at zero velocity (not recomputed here when s is at rest)."""
+        if not np.any(s.qvel):
+            return s.qfrc_bias.copy()
+        v = s.qvel.copy()
+        s.qvel[:] = 0.0
+        mujoco.mj_fwdVelocity(self.model, s)
+        g = s.qfrc_bias.copy()
+        s.qvel[:] = v
+        mujoco.mj_fwdVelocity(self.model, s)
+        return g
+
+    def energy(self) -> float:
+        """Kinetic plus potential energy (J) of the current state (armature's kinetic energy included)."""
+        s = self._scratch
+        s.qpos[:] = self.data.qpos
+        s.qvel[:] = self.data.qvel
+        mujoco.mj_fwdPosition(self.model, s)
+        v = np.zeros(self.n)
+        mujoco.mj_mulM(self.model, s, v, s.qvel)
+        kin = 0.5 * float(s.qvel @ v)
+        mujoco.mj_comPos(self.model, s)
+        pot = -float(np.sum(self.model.body_mass[:, None] * s.xipos * self.model.opt.gravity[None, :]))
+        return kin + pot
+
+    # ------------------------------------------------------------ stepping
+    def step(self, q_cmd, tau_ff=None) -> np.ndarray:
+        """One control period towards set-point ``q_cmd`` (rad; m), with feedforward ``tau_ff`` (N m) if given; returns q."""
+        d, m, n = self.data, self.model, self.n
+        d.ctrl[:n] = q_cmd
+        d.ctrl[n:] = 0.0 if tau_ff is None else tau_ff
+        if self.drive == "pd":
+            mujoco.mj_step(m, d, self.substeps)
+        else:
+            ff = d.ctrl[n:].copy()
+            qc = np.asarray(q_cmd, dtype=float)
+            for _ in range(self.substeps):
+                mujoco.mj_step1(m, d)
+                a = self.wn**2 * (qc - d.qpos) - 2 * self.zeta * self.wn * d.qvel
+                mujoco.mj_mulM(m, d, self._tau, a)
+                d.ctrl[n:] = self._tau + d.qfrc_bias + ff
+                mujoco.mj_step2(m, d)
+        return d.qpos.copy()
+
+
+__all__ = ["DRIVES", "PhysicsArm"]

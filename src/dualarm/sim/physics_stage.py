@@ -1,0 +1,84 @@
+"""The closed loop's physics stage: both arms of a cell as :class:`~dualarm.plant.physics.PhysicsArm` (``[plant] kind = "mujoco"``).
+
+Narrow on purpose: :meth:`CellPhysics.reset` puts both arms at rest,
+:meth:`CellPhysics.advance` runs one control period of both (the slave
+towards its joint command, the master along its plan with inverse-dynamics
+feedforward) and writes their joint states where the loop's next sample
+reads them.  The stepwise runner (:func:`dualarm.sim.loop.run_stepwise`)
+calls it after :func:`~dualarm.sim.loop.actuate`, which leaves the joints to
+it when the plan says so (``Plan.cfg_i[5]``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def physics_arm(cell, which: str, q_home):
+    """A :class:`~dualarm.plant.physics.PhysicsArm` of the cell's ``"slave"`` or ``"master"``, gains at ``q_home``."""
+    from dualarm.plant.physics import PhysicsArm
+    from dualarm.robot.dynamics import arm_dynamics
+
+    sc = cell.scenario
+    p = sc.plant
+    arm = cell.slave if which == "slave" else cell.master
+    spec = sc.slave.dynamics if which == "slave" else sc.master.dynamics
+    return PhysicsArm(
+        arm_dynamics(arm, spec), cell.period_s, q_home, substeps=p.substeps, integrator=p.integrator,
+        bandwidth_hz=p.bandwidth_hz if p.bandwidth_hz is not None else sc.servo.natural_frequency_hz,
+        damping=p.damping if p.damping is not None else sc.servo.damping, friction=p.friction, drive=p.drive,
+    )
+
+
+class CellPhysics:
+    """Both arms of a cell in MuJoCo; torques recorded per sample (N m; N for a prismatic joint).
+
+    The master's set-point over period k is its plan half-way between samples
+    k and k+1 (what a set-point held over the period tracks best), with the
+    feedforward of the plan's velocity and acceleration there; under the
+    computed-torque drive (every joint the kinematic servo) it takes the
+    kinematic plant's master commands instead (``Cell.master_feedforward``).
+    """
+
+    def __init__(self, cell):
+        self.slave = physics_arm(cell, "slave", cell.q_slave_home)
+        q = np.asarray(cell.q_master_plan, dtype=float)
+        self.master = physics_arm(cell, "master", q[0])
+        T = cell.period_s
+        if self.master.drive == "computed_torque":  # each joint is the kinematic servo: its commands, as the kinematic plant's
+            self.m_target = np.asarray(cell.master_feedforward(), dtype=float)
+            self.m_ff = np.zeros_like(self.m_target)
+        else:
+            qd = np.gradient(q, T, axis=0)
+            qdd = np.gradient(qd, T, axis=0)
+            ff = self.master.feedforward(q, qd, qdd)
+            self.m_target = 0.5 * (q[:-1] + q[1:])
+            self.m_ff = 0.5 * (ff[:-1] + ff[1:])
+        n = cell.samples + 1
+        self.tau_slave = np.zeros((n, self.slave.n))
+        self.tau_master = np.zeros((n, self.master.n))
+
+    def reset(self, q_slave, q_master) -> None:
+        """Both arms at rest at their starts (rad), the torques that hold them there as row 0."""
+        self.slave.reset(q_slave)
+        self.master.reset(q_master)
+        self.tau_slave[0] = self.slave.gravity(q_slave)
+        self.tau_master[0] = self.master.gravity(q_master)
+
+    def advance(self, k: int, st, rc) -> None:
+        """Period k -> k+1: the slave towards ``rc.q_s_cmd[k]``, the master along its plan; the new joint states into ``st``."""
+        s, m = self.slave, self.master
+        st.q_s[:] = s.step(rc.q_s_cmd[k])
+        st.qd_s[:] = s.data.qvel
+        st.q_m[:] = m.step(self.m_target[k], self.m_ff[k])
+        st.qd_m[:] = m.data.qvel
+        self.tau_slave[k + 1] = s.data.qfrc_actuator
+        self.tau_master[k + 1] = m.data.qfrc_actuator
+
+    @property
+    def torque_limits(self) -> dict:
+        """The joints' torque limits (N m), per arm."""
+        return {"slave": self.slave.torque_limit.copy(), "master": self.master.torque_limit.copy()}
+
+
+__all__ = ["CellPhysics", "physics_arm"]

@@ -159,8 +159,8 @@ def test_gate_rejects_outliers(base, clean):
     sc = base[0].model_copy(update={"faults": [FaultSpec(**KINDS["outliers"])]})
     hit = np.linalg.norm(laser_fault_arrays(sc, K + 1, T, 2)[1], axis=1) > 0
     gated = r.frame_flag == F_GATED
-    # every 5 mm outlier rejected (delivered 2 samples later), nothing else after the start-up
-    assert np.array_equal(gated[100:], np.roll(hit, 2)[100:]) and hit.sum() > 50
+    # every 5 mm outlier rejected (delivered 2 samples later), nothing else (the start-up's transient neither)
+    assert np.array_equal(gated, np.roll(hit, 2)) and hit.sum() > 50
     assert np.abs(err_mm(r) - err_mm(clean))[300:700].max() < 0.02
     # without the gate (a huge gate_sigma) the same outliers reach the slave
     ungated = run_with(base, [KINDS["outliers"]], gate_sigma=1e6)
@@ -175,7 +175,7 @@ def test_freeze_detected_as_stale(base):
 
 def test_slip_reacquired_without_overshoot(base):
     r = run_with(base, [KINDS["master_jump"]])
-    assert np.sum(r.frame_flag[100:] == F_REACQUIRED) == 1  # (the paper path's start-up aside)
+    assert np.sum(r.frame_flag == F_REACQUIRED) == 1
     sc = base[0].model_copy(update={"faults": [FaultSpec(**KINDS["master_jump"])]})
     f = fault_metrics(sc, r, T)["faults"][0]
     assert f["recovery_s"] is not None and f["recovery_s"] < 0.3 and f["overshoot_fraction"] < 0.1

@@ -32,15 +32,25 @@ Frames are screened before the estimator sees them (:func:`screen_frame`):
 
 * gating: a frame whose innovation (its deviation from the plan minus the
   estimator's forecast for its acquisition) exceeds ``gate_sigma`` standard
-  deviations on an axis is rejected.  The standard deviation is the
-  estimator's prediction std where it has one; this estimator (a
-  fading-memory tracker) has none, so it is
+  deviations on an axis is rejected.  With the Kalman bank
+  (:mod:`dualarm.coordination.kalman`) the forecast is the bank's mixture
+  mean at the acquisition and the standard deviation its prediction's:
+  ``sqrt(var + R)``, the mixture's predicted variance (each model's plus the
+  spread of their means) and the laser's noise variance.  The hold and
+  polynomial estimators carry no uncertainty, so there it is
   ``sqrt(noise_std^2 + gate_floor^2 + (gate_growth x data age)^2)``: the
-  laser's noise, a floor for what the tracker does not model (vibration
-  between frames), and a growth with the data's age (the master may have
-  moved while no data came).  ``reacquire_frames`` consecutive rejected
-  frames that agree with each other (within the gate) are a real step (a
-  workpiece slip): the last is accepted and the tracker restarts from it;
+  laser's noise, a floor for what they do not model (vibration between
+  frames), and a growth with the data's age (the master may have moved
+  while no data came).  Both add the plan's transient, ``(rate x data
+  age)^2`` per axis, where ``rate`` is the fastest change, over the last
+  :data:`TRANSIENT_WINDOW_S`, of the master's own lag behind its plan (its
+  servos on their feedforward without disturbance,
+  :func:`dualarm.sim.faults.plan_transient_rate`): a deviation no estimator
+  here models, which the plan makes (the paper's path starts at speed from
+  rest: 0.3 mm a sample at first).  ``reacquire_frames`` consecutive
+  rejected frames that agree with each other (within the gate) are a real
+  step (a workpiece slip): the last is accepted and the estimator restarts
+  from it (the tracker, or the bank);
 * a frozen laser: ``freeze_frames`` bit-identical frames in a row, while
   the sensor has noise or has moved, are stale data (never used);
 * a non-finite frame never arrives (the laser drops it).
@@ -57,6 +67,7 @@ import numpy as np
 from numba import njit
 
 from dualarm._jitcache import drop_stale
+from dualarm.coordination import kalman as kb
 from dualarm.coordination.estimator import AGE, DEV, HAS_FILT, UPDATES, deviation_at_into
 
 #: supervisor states, as recorded per sample (ControllerRun.supervisor_state)
@@ -74,6 +85,9 @@ R_CHECK0 = 4
 F_NONE, F_USED, F_GATED, F_FROZEN, F_REACQUIRED = 0, 1, 2, 3, 4
 #: time constant of the deviation's slow mean, toward which a hold decays (s)
 MEAN_TIME_CONSTANT_S = 0.5
+#: the gate's plan transient: the fastest change of the master's lag behind its plan over this window before a frame (s),
+#: the estimators' memory of a rate (the polynomial tracker's at 20 Hz is 8 ms; the Kalman bank's drift rate longer)
+TRANSIENT_WINDOW_S = 0.05
 
 #: the state array (float64)
 S_STATE, S_GOOD, S_DELIV, S_SAME, S_MOVED, S_REJ_RUN, S_CONS = 0, 1, 2, 3, 4, 5, 6
@@ -142,10 +156,13 @@ def deliver_newest(sup, k, m_valid, lat_acq):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def screen_frame(sup, cfg, est, k, j_acq, pos, Ts, p_plan, v3):  # pragma: no cover - compiled
+def screen_frame(sup, cfg, est, est_cfg, k, j_acq, pos, Ts, p_plan, tr, v3, b3):  # pragma: no cover - compiled
     """A delivered frame (acquired at ``j_acq``, position ``pos`` in the sensor frame ``Ts``, plan ``p_plan``, world, m): use it?
 
-    Returns F_USED, F_GATED, F_FROZEN or F_REACQUIRED (``v3``: 3 scratch).
+    ``est_cfg``: the estimator's settings (the Kalman bank's, if it has one);
+    ``tr`` (3,): the plan's transient rate at the acquisition (m/s, see the
+    module docstring).  Returns F_USED, F_GATED, F_FROZEN or F_REACQUIRED
+    (``v3``: the forecast, ``b3``: the bounds, 3 scratch each).
     """
     # a frozen laser: bit-identical frames while the sensor has noise or moves
     same = sup[S_HAS_LAST] != 0.0 and pos[0] == sup[S_LASTF] and pos[1] == sup[S_LASTF + 1] and pos[2] == sup[S_LASTF + 2]
@@ -165,30 +182,45 @@ def screen_frame(sup, cfg, est, k, j_acq, pos, Ts, p_plan, v3):  # pragma: no co
         return F_FROZEN
     if est[UPDATES] == 0.0:
         return F_USED
-    # the innovation against the estimator's forecast for the frame's acquisition
+    # the innovation against the estimator's forecast for the frame's acquisition, and its standard deviation per axis
     T = cfg[C_T]
-    deviation_at_into(est, (j_acq - (k - 1)) * T, v3, 0)
-    age_s = (est[AGE] + 1.0) * T
-    g = cfg[C_GROWTH] * age_s
-    sigma = math.sqrt(cfg[C_NOISE] * cfg[C_NOISE] + cfg[C_FLOOR] * cfg[C_FLOOR] + g * g)
-    bound = cfg[C_SIGMA] * sigma
+    bank = est[kb.KB] != 0.0 and est[kb.KB + kb.K_HAS] != 0.0
+    if bank:
+        tau = (j_acq - est[kb.KB + kb.K_J]) * T
+        R = est_cfg[kb.C0 + kb.C_R]
+        age_s = max(tau, T)
+        for c in range(3):
+            mean, var = kb.mixture_at(est, est_cfg, tau, c)
+            g = tr[c] * age_s
+            v3[c] = mean
+            b3[c] = cfg[C_SIGMA] * math.sqrt(var + R + g * g)
+    else:
+        deviation_at_into(est, (j_acq - (k - 1)) * T, v3, 0)
+        age_s = (est[AGE] + 1.0) * T
+        g = cfg[C_GROWTH] * age_s
+        base = cfg[C_NOISE] * cfg[C_NOISE] + cfg[C_FLOOR] * cfg[C_FLOOR] + g * g
+        for c in range(3):
+            t = tr[c] * age_s
+            b3[c] = cfg[C_SIGMA] * math.sqrt(base + t * t)
     d0 = Ts[0, 0] * pos[0] + Ts[0, 1] * pos[1] + Ts[0, 2] * pos[2] + Ts[0, 3] - p_plan[0]
     d1 = Ts[1, 0] * pos[0] + Ts[1, 1] * pos[1] + Ts[1, 2] * pos[2] + Ts[1, 3] - p_plan[1]
     d2 = Ts[2, 0] * pos[0] + Ts[2, 1] * pos[1] + Ts[2, 2] * pos[2] + Ts[2, 3] - p_plan[2]
-    if abs(d0 - v3[0]) <= bound and abs(d1 - v3[1]) <= bound and abs(d2 - v3[2]) <= bound:
+    if abs(d0 - v3[0]) <= b3[0] and abs(d1 - v3[1]) <= b3[1] and abs(d2 - v3[2]) <= b3[2]:
         sup[S_REJ_RUN] = 0.0
         sup[S_CONS] = 0.0
         return F_USED
     # rejected: a run of rejected frames that agree with each other is a real step
-    agree = (sup[S_REJ_RUN] > 0.0 and abs(d0 - sup[S_REJD]) <= bound and abs(d1 - sup[S_REJD + 1]) <= bound
-             and abs(d2 - sup[S_REJD + 2]) <= bound)
+    agree = (sup[S_REJ_RUN] > 0.0 and abs(d0 - sup[S_REJD]) <= b3[0] and abs(d1 - sup[S_REJD + 1]) <= b3[1]
+             and abs(d2 - sup[S_REJD + 2]) <= b3[2])
     sup[S_CONS] = sup[S_CONS] + 1.0 if agree else 1.0
     sup[S_REJ_RUN] += 1.0
     sup[S_REJD], sup[S_REJD + 1], sup[S_REJD + 2] = d0, d1, d2
     if sup[S_CONS] >= cfg[C_REACQ]:
         sup[S_REJ_RUN] = 0.0
         sup[S_CONS] = 0.0
-        est[HAS_FILT] = 0.0  # the tracker restarts from this frame (no rate from before the step)
+        est[HAS_FILT] = 0.0  # the estimator restarts from this frame (no rate from before the step) ...
+        if est[kb.KB] != 0.0:
+            est[kb.KB + kb.K_HAS] = 0.0  # ... the bank too (its models restart there, equally weighted)
         return F_REACQUIRED
     return F_GATED
 
@@ -294,4 +326,4 @@ __all__ = [
 ]
 
 # the kernels above call the estimator's kernels: a change there must recompile them
-drop_stale(screen_frame, __file__, ["coordination/estimator.py", "coordination/frames.py"])
+drop_stale(screen_frame, __file__, ["coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py"])

@@ -46,7 +46,7 @@ from dualarm.sim.controllers import (  # noqa: F401 - the controllers, importabl
     _ALIASES, ENGINES, _check_engine, _engine, _entries, _tuned, controller_outputs, fusable, joint_move_matrix, make_controller,
     qdmc_limits,
 )
-from dualarm.sim.faults import faulted_cell, laser_fault_arrays, supervisor_events
+from dualarm.sim.faults import faulted_cell, laser_fault_arrays, plan_transient_rate, supervisor_events
 from dualarm.sim.identify import identify_step_response
 from dualarm.sim.result import ControllerRun, SimResult
 from dualarm.task.scenario import parse_controller
@@ -270,7 +270,7 @@ def supervision(cell: Cell, sensor: LaserSensor):
     n = cell.samples + 1
     mode, off, lat = laser_fault_arrays(sc, n, cell.period_s, sensor.latency_samples)
     cfg = supervisor_settings(sc.supervisor, cell.period_s, sensor.latency_samples, sensor.every, cell.sensor.noise_std_m)
-    return cfg, mode, off + sensor.frame_fault_offsets(n), lat
+    return cfg, mode, off + sensor.frame_fault_offsets(n), lat, plan_transient_rate(cell)
 
 
 def failure_report(exc: UnreachableTarget, name: str, command: np.ndarray, cell: Cell) -> dict:

@@ -10,6 +10,9 @@
   master's joints, its end, the relative pose, the seam's arc length) so
   that it decelerates to rest at a constant rate and stays: the slave's
   reference follows the master's real motion, not the plan it had;
+* :func:`plan_transient_rate` is the gate's plan transient: how fast the
+  master's own lag behind its plan changes (its servos on their
+  feedforward, without disturbance, as the loop drives them);
 * :func:`supervisor_events` and :func:`fault_metrics` turn the recorded
   arrays into events.json's list and metrics.json's ``supervisor`` block.
 """
@@ -20,7 +23,9 @@ import dataclasses
 import math
 
 import numpy as np
+from numba import njit
 
+from dualarm._jitcache import drop_stale
 from dualarm.coordination.sensor import MODE_BLACKOUT, MODE_FREEZE
 from dualarm.coordination.supervisor import (
     F_FROZEN,
@@ -31,8 +36,11 @@ from dualarm.coordination.supervisor import (
     R_SPEED,
     REASONS,
     STATE_NAMES,
+    TRANSIENT_WINDOW_S,
 )
 from dualarm.errors import ConfigError
+from dualarm.robot._kin_fk import fk_into
+from dualarm.robot.servo import servo_step
 
 #: the seed stream of the outliers' draws (added to the scenario's seed)
 OUTLIER_SEED = 4099
@@ -156,6 +164,55 @@ def faulted_cell(cell):
         if cell.seam_s_m is not None:
             changes["seam_s_m"] = _retime(cell.seam_s_m, tau[: len(cell.seam_s_m)])
     return dataclasses.replace(cell, **changes)
+
+
+@njit(cache=True, nogil=True)
+def _lag_rate_kernel(consts, jtype, q0, q_ff, phi, gam, vmax, amax, T, p_plan, window, rate, out):  # pragma: no cover - compiled
+    """out (n, 3) <- the trailing ``window``-sample maximum of |d/dt (p_nominal - p_plan)| per axis (m/s); ``rate`` (n, 3) scratch."""
+    n = out.shape[0]
+    q = q0.copy()
+    qd = np.zeros(q.shape[0])
+    lim = np.zeros(q.shape[0], dtype=np.bool_)
+    T4 = np.zeros((4, 4))
+    prev = np.zeros(3)
+    for k in range(n):
+        fk_into(consts, jtype, q, T4)
+        for c in range(3):
+            e = T4[c, 3] - p_plan[k, c]
+            rate[k, c] = abs(e - prev[c]) / T if k > 0 else 0.0
+            prev[c] = e
+        servo_step(q, qd, q_ff[k], phi, gam, vmax, amax, T, lim)
+    for k in range(n):
+        for c in range(3):
+            m = 0.0
+            for i in range(max(0, k - window + 1), k + 1):
+                m = max(m, rate[i, c])
+            out[k, c] = m
+
+
+def plan_transient_rate(cell) -> np.ndarray:
+    """(n, 3) m/s, world axes: per sample, the fastest change over the last TRANSIENT_WINDOW_S of the master's lag behind its plan.
+
+    The lag is that of the master's servos driven by their feedforward
+    (:meth:`~dualarm.sim.cell.Cell.master_feedforward`) from the plan's first
+    posture at rest, as the loop drives them, without the disturbance: what
+    the plan itself makes the master do (the paper's path starts at speed
+    from rest; a stop decelerates) and no estimator here models.  The gate's
+    standard deviation adds it times the data's age
+    (:func:`dualarm.coordination.supervisor.screen_frame`).
+    """
+    from dualarm.robot._kin_kernels import kin_table
+
+    T = cell.period_s
+    n = cell.samples + 1
+    consts, jtype, _ = kin_table(cell.master, exact=True)
+    servo = cell.servo()
+    c = np.ascontiguousarray
+    out = np.zeros((n, 3))
+    _lag_rate_kernel(consts, jtype, c(cell.q_master_plan[0], dtype=float), c(cell.master_feedforward(), dtype=float), servo.phi,
+                     servo.gamma, c(servo.max_velocity, dtype=float), c(servo.max_acceleration, dtype=float), T,
+                     c(cell.master_plan[:, :3, 3]), max(1, round(TRANSIENT_WINDOW_S / T)), np.zeros((n, 3)), out)
+    return out
 
 
 # ------------------------------------------------------------------ what happened
@@ -303,5 +360,9 @@ def stop_warnings(controllers: dict) -> list[str]:
 
 
 __all__ = [
-    "check_faults", "fault_metrics", "faulted_cell", "laser_fault_arrays", "reason_text", "stop_time_law", "stop_warnings", "supervisor_events",
+    "check_faults", "fault_metrics", "faulted_cell", "laser_fault_arrays", "plan_transient_rate", "reason_text", "stop_time_law", "stop_warnings",
+    "supervisor_events",
 ]
+
+# the kernel above calls the servo's and the kinematics' kernels: a change there must recompile it
+drop_stale(_lag_rate_kernel, __file__, ["robot/servo.py", "robot/_kin_fk.py"])

@@ -158,7 +158,8 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
         flag = F_NONE
         if delivered:
             js = ja if pl.est_cfg[0] != 0.0 else k
-            flag = screen_frame(st.sup, pl.sup_cfg, est, k, ja, m_pos[ja], sensor_hist[js], p_me_plan[js], v3)
+            flag = screen_frame(st.sup, pl.sup_cfg, est, pl.est_cfg, k, ja, m_pos[ja], sensor_hist[js], p_me_plan[js], pl.sup_tr[ja], v3,
+                                st.sup_b3)
             delivered = flag == F_USED or flag == F_REACQUIRED
         rc.frame_flag[k] = flag
     # ---- end of the supervisor region

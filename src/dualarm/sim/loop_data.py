@@ -47,8 +47,9 @@ Plan = namedtuple(
         "est_cfg",  # the estimator's settings (MasterEndEstimator.settings)
         "cfg_i",  # [every, latency_samples, P, pose (0/1), supervised (0/1), physics plant (0/1)]
         "cfg_f",  # [period_s, max_range_m, orientation_noise_std_rad]
-        # the supervisor region: the laser's fault modes by sample, latency by acquisition (samples), the supervisor's settings
-        "laser_mode", "lat_acq", "sup_cfg",
+        # the supervisor region: the laser's fault modes by sample, latency by acquisition (samples), the supervisor's settings,
+        # the gate's plan transient rate by sample (n, 3) m/s
+        "laser_mode", "lat_acq", "sup_cfg", "sup_tr",
     ],
 )
 #: what changes during a run
@@ -63,7 +64,7 @@ State = namedtuple(
         "y", "ref", "u", "q_new",  # controller input and output, the IK's solution
         "fail", "steps",  # why a run stopped; controller steps taken
         "laser_last", "sup",  # the supervisor region: the laser's last frame (a frozen laser repeats it), the supervisor's state,
-        "sup_J", "sup_JJ", "sup_q",  # and the command check's scratch (Jacobian (6, n), 6x6, a posture)
+        "sup_J", "sup_JJ", "sup_q", "sup_b3",  # and scratch: the command check's (Jacobian (6, n), 6x6, a posture), the gate's bounds
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -138,7 +139,8 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
     None (no supervisor), or (the supervisor's settings
     (:func:`~dualarm.coordination.supervisor.supervisor_settings`), the
     laser's fault mode (n,), offsets (n, 3) and latency by acquisition (n,),
-    see :func:`dualarm.sim.faults.laser_fault_arrays`).  Raises
+    see :func:`dualarm.sim.faults.laser_fault_arrays`, and the gate's plan
+    transient rate (n, 3) m/s, :func:`dualarm.sim.faults.plan_transient_rate`).  Raises
     NotImplementedError for an arm the compiled kinematics do not handle.
     """
     from dualarm.robot._kin_kernels import kin_table
@@ -156,8 +158,9 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
     c = np.ascontiguousarray
     if faults is None:
         sup_cfg, mode, fault_off, lat_acq = np.zeros(1), sensor.frame_modes(n), sensor.frame_fault_offsets(n), np.zeros(1, dtype=np.int64)
+        tr = np.zeros((1, 3))
     else:
-        sup_cfg, mode, fault_off, lat_acq = faults
+        sup_cfg, mode, fault_off, lat_acq, tr = faults
     pl = Plan(
         s_c, s_j, s_q, m_c, m_j, m_q,
         c(servo.phi), c(servo.gamma), c(servo.max_velocity, dtype=float), c(servo.max_acceleration, dtype=float),
@@ -171,7 +174,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
         np.array([sensor.every, sensor.latency_samples, P, 1 if pose else 0, 0 if faults is None else 1,
                   1 if cell.scenario.plant.kind == "mujoco" else 0], dtype=np.int64),
         np.array([T, cfg.max_range_m, cfg.orientation_noise_std_rad], dtype=float),
-        c(mode, dtype=np.int64), c(lat_acq, dtype=np.int64), c(sup_cfg, dtype=float),
+        c(mode, dtype=np.int64), c(lat_acq, dtype=np.int64), c(sup_cfg, dtype=float), c(tr, dtype=float),
     )
     st = State(
         np.array(cell.q_slave_home, dtype=float), np.zeros(6), np.array(cell.q_master_plan[0], dtype=float), np.zeros(6),
@@ -183,7 +186,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
         np.zeros(ny), np.zeros((P, ny)), np.zeros(ny), np.zeros(6),
         np.zeros(5), np.zeros(1, dtype=np.int64),
         sensor.last_frame, supervisor_state() if faults is not None else np.zeros(SUP_SIZE),
-        np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(6),
+        np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(6), np.zeros(3),
     )
     rc = Record(
         np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),

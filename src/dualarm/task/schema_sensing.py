@@ -218,8 +218,10 @@ class SupervisorSpec(_Model):
     acceleration limits; a stop for the command is final); back to tracking
     after ``resume_after_ms`` of good data (``resume = false``: stay stopped).  A frame whose
     innovation exceeds ``gate_sigma`` standard deviations is rejected; the
-    standard deviation is sqrt(noise^2 + gate_floor_mm^2 + (gate_growth_mm_s x
-    data age)^2).  ``reacquire_frames`` consecutive rejected frames that
+    standard deviation is the Kalman bank's prediction std (``sensor.estimator
+    = "kalman"``), else sqrt(noise^2 + gate_floor_mm^2 + (gate_growth_mm_s x
+    data age)^2), in both with the plan's transient added (the master's own
+    lag behind its plan, how fast it changes, times the data's age).  ``reacquire_frames`` consecutive rejected frames that
     agree with each other are taken as a real step (a workpiece slip).
     ``freeze_frames`` bit-identical frames in a row mean a frozen laser.
     ``enabled``: default on when the scenario has faults.

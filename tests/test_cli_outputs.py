@@ -206,7 +206,7 @@ def test_noise_fed_through_warns(tmp_path, capsys):
     """A 100 Hz laser with 0.05 mm noise through a 20 Hz tracker: the command races far beyond the seam's speed."""
     body = (
         '[path]\nstart_mm = [0.0, -10.0, 0.0]\nend_mm = [0.0, 10.0, 0.0]\n'
-        "[sensor]\nrate_hz = 100.0\nnoise_std_mm = 0.05\ndeviation_filter_hz = 20.0\n[timing]\ndwell_s = 0.05\n"
+        "[sensor]\nrate_hz = 100.0\nnoise_std_mm = 0.05\ndeviation_filter_hz = 20.0\ndeviation_filter_order = 2\n[timing]\ndwell_s = 0.05\n"
     )
     p = _scenario(tmp_path, body, "noisy", extends="seam-line")
     out = tmp_path / "out"

@@ -17,7 +17,7 @@ def sensor(**kw):
 
 
 def test_estimator_default_and_old_files_keep_their_tracker():
-    assert sensor().estimator == "hold"  # the bank is opt-in until the presets have moved to it
+    assert sensor().estimator == "kalman"
     assert sensor(deviation_filter_hz=20.0).estimator == "polynomial"  # a file from before the Kalman bank
     assert sensor(estimator="hold").estimator == "hold"
     s = load_scenario("seam-line")

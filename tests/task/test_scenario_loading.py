@@ -73,7 +73,10 @@ def test_outputs_switch_files_off(tmp_path):
 
 
 def test_the_defaults_are_the_paper_presets_working_configuration():
-    """An empty file is the paper's experiment: the schema's defaults carry the paper preset's tuning and frames."""
+    """An empty file is the paper's experiment: the schema's defaults carry the paper preset's tuning and frames.
+
+    One key differs on purpose: the paper holds the measured deviation (its method), the default is the Kalman bank.
+    """
     import tomllib
     from importlib import resources
 
@@ -83,6 +86,7 @@ def test_the_defaults_are_the_paper_presets_working_configuration():
     paper = tomllib.loads((resources.files("dualarm.task") / "presets" / "paper.toml").read_text())
     for key, value in paper["dmc"].items():
         assert getattr(sc.dmc, key) == value, key
+    assert paper["sensor"].pop("estimator") == "hold" and sc.sensor.estimator == "kalman"
     for section in ("timing", "servo", "sensor", "pid", "run"):
         for key, value in paper[section].items():
             got = getattr(getattr(sc, section), key)

@@ -256,7 +256,7 @@ def run_warnings(result, controllers: dict, transient_s: float) -> list[str]:
             if v.size and float(v.max()) > MAX_COMMAND_SPEED_RATIO * path_speed:
                 out.append(
                     f"{name}: command speed {float(v.max()) * 1e3:.0f} mm/s exceeds 10 x the path's "
-                    f"{path_speed * 1e3:.1f} mm/s (noise fed through?): set or lower sensor.deviation_filter_hz"
+                    f"{path_speed * 1e3:.1f} mm/s (noise fed through?): use sensor.estimator = \"kalman\" or lower sensor.deviation_filter_hz"
                 )
         fb = int(run.controller_stats.get("qp_fallbacks", 0) or 0)
         if fb:

@@ -172,8 +172,13 @@ def _merge_scenario(base: dict, over: dict) -> dict:
 
     ``frames.placement = "auto"`` drops an inherited
     ``master_base_to_slave_base`` (a preset's hand placement for other arms);
-    a ``master_base_to_slave_base`` of its own drops an inherited ``placement``.
+    a ``master_base_to_slave_base`` of its own drops an inherited ``placement``;
+    a ``sensor.deviation_filter_hz`` of its own without ``sensor.estimator``
+    drops an inherited ``estimator`` (the file asks for the polynomial tracker).
     """
+    so, sb = over.get("sensor"), base.get("sensor")
+    if isinstance(so, dict) and isinstance(sb, dict) and "deviation_filter_hz" in so and "estimator" not in so:
+        base = dict(base, sensor={k: v for k, v in sb.items() if k != "estimator"})
     fo, fb = over.get("frames"), base.get("frames")
     if isinstance(fo, dict) and isinstance(fb, dict):
         if fo.get("placement") == "auto" and "master_base_to_slave_base" not in fo:

@@ -76,7 +76,7 @@ DESCRIPTIONS: dict[str, str] = {
     "sensor.compensate_latency": "combine a late measurement with the slave's joints of its instant (else: of now)",
     "sensor.deviation_filter_hz": "track the master's deviation with a polynomial filter of this bandwidth (Hz); 0 = hold it",
     "sensor.deviation_filter_order": "1: deviation and rate; 2: and acceleration",
-    "sensor.estimator": "the master-deviation estimator: hold (the last measurement), polynomial (deviation_filter_hz), kalman (a bank of Kalman filters: drift plus a vibration of unknown frequency; opt-in)",
+    "sensor.estimator": "the master-deviation estimator: hold (the last measurement), polynomial (deviation_filter_hz), kalman (the default: a bank of Kalman filters, drift plus a vibration of unknown frequency)",
     "sensor.kalman_drift_psd_mm2_s3": "kalman: power spectral density of the drift's acceleration (mm^2/s^3)",
     "sensor.kalman_vibration_psd_mm2_s": "kalman: power spectral density of the vibration amplitude's random walk (mm^2/s)",
     "sensor.kalman_band_hz": "kalman: [lowest, highest] model frequency of the bank (Hz), log-spaced, below half the laser rate",

@@ -59,7 +59,7 @@ class DisturbanceSpec(_Model):
 class SensorSpec(_Model):
     """The laser distance sensor on the slave's end, and the estimator of the master's deviation it feeds.
 
-    ``estimator``: "kalman" (opt-in; a bank of Kalman filters, drift plus a
+    ``estimator``: "kalman" (the default; a bank of Kalman filters, drift plus a
     vibration whose frequency the bank finds in ``kalman_band_hz``, predicted
     over latency and horizon with its uncertainty and shrunk toward the plan
     where too uncertain: :mod:`dualarm.coordination.kalman`); "polynomial"
@@ -85,7 +85,7 @@ class SensorSpec(_Model):
     orientation_noise_std_deg: Annotated[float, Field(ge=0)] = 0.0
     compensate_latency: bool = True
     #: how the master's deviation is carried over latency and horizon (see the class)
-    estimator: Literal["kalman", "polynomial", "hold"] = "hold"
+    estimator: Literal["kalman", "polynomial", "hold"] = "kalman"
     #: estimator = "polynomial": the tracker's bandwidth (Hz), > 0
     deviation_filter_hz: Annotated[float, Field(ge=0, validate_default=True)] = 0.0
     #: estimator = "polynomial": 1: deviation and rate; 2: deviation, rate and acceleration

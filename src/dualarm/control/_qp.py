@@ -27,7 +27,7 @@ from dualarm.control._qp_solver import (  # noqa: F401 - the solver's names, re-
     DualQP,
     _remove,
     _reset_ws,
-    _row_values,
+    _row_values_split,
     dual_solve,
     factor_block,
     njit,
@@ -151,7 +151,8 @@ class QDMCPack:
             hi_raw = np.asarray(blk["hi0"], dtype=float)
             if md:
                 # the dynamic rows, ms.. (move i, row r of G at ms + i * nc + r): nu entries each at their move's
-                # columns; their values, normalisation, Gram rows and bounds are written when G changes
+                # columns, read from the pack's G; their normalisation and bounds are written when G changes, their
+                # H^-1 rows and Gram entries when they enter the working set
                 m = ms + md
                 S = np.eye(m)
                 S[:ms, :ms] = d["S"].reshape(ms, ms)
@@ -169,7 +170,9 @@ class QDMCPack:
             t[_T_N], t[_T_M], t[_T_CAP], t[_T_R], t[_T_NNZ] = n, m, cap, K.shape[1], d["ccol"].size
             t[_T_MS], t[_T_NCM] = ms, ncm
             t[_T_HINV] = fput(d["Hinv"] if md else np.zeros(1))
-            t[_T_HB] = fput(np.zeros(n))
+            # the diagonal nu x nu blocks of H^-1 of the moves with dynamic rows (their norms, every G), move-last
+            t[_T_HB] = fput(np.array([d["Hinv"][i * nu : (i + 1) * nu, i * nu : (i + 1) * nu] for i in range(ncm)]).transpose(1, 2, 0)
+                            if md else np.zeros(1))
             t[_T_S] = fput(d["S"])
             t[_T_G] = fput(d["G"])
             t[_T_KT] = fput(K)  # (n, r): rows dotted with the gathered error (vectorised reductions)
@@ -253,13 +256,19 @@ class QDMCPack:
 
 
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, cval, rptr):  # pragma: no cover - compiled
-    """The rows ``|G du(k+i)| <= g`` of one block after G changed: their values, normalisation and bounds.
+def _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, scratch):  # pragma: no cover - compiled
+    """The rows ``|G du(k+i)| <= g`` of one block after G changed: their normalisation and bounds.
+
+    Their values are G's own (the pack's move matrix), read from there by
+    :func:`_row_values_split`, :func:`_gram` and :func:`_dynamic_row`; their
+    sparse entries (cval) are not used.
 
     The working set first loses its dynamic rows (the factor of the others
     does not change); the solve adds back those that bind, forming their
     H^-1 rows and Gram entries then (:func:`_dynamic_row`, :func:`_gram`).
-    Cost: nu^2 + nu per row (the diagonal blocks of H^-1).
+    Cost: nu^2 + nu per row (the diagonal blocks of H^-1, stored at _T_HB
+    move-last so that the loops over the moves are contiguous);
+    ``scratch``: 2 * move_matrix_moves floats.
     """
     n = t[_T_N]
     m = t[_T_M]
@@ -281,30 +290,96 @@ def _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, cval, rptr):  # pragma: no c
     IW[0] = na
     Gm = F[I[_H_GM] : I[_H_GM] + nc * nu].reshape((nc, nu))
     gl = F[I[_H_GL] : I[_H_GL] + nc]
-    Hinv = F[t[_T_HINV] : t[_T_HINV] + n * n].reshape((n, n))
-    for i in range(ncm):
-        c0 = i * nu
-        for r in range(nc):
+    HB = F[t[_T_HB] : t[_T_HB] + nu * nu * ncm].reshape((nu, nu, ncm))  # HB[j, l, i] = H^-1[i nu + j, i nu + l]
+    acc = scratch[:ncm]
+    tmp = scratch[ncm : 2 * ncm]
+    for r in range(nc):
+        g = Gm[r]
+        # nn_i = g' H^-1_ii g for every move i at once (the loops over the moves are contiguous)
+        for i in range(ncm):
+            acc[i] = 0.0
+        for j in range(nu):
+            for i in range(ncm):
+                tmp[i] = 0.0
+            for l in range(nu):
+                gl_ = g[l]
+                Hjl = HB[j, l]
+                for i in range(ncm):
+                    tmp[i] += Hjl[i] * gl_
+            gj = g[j]
+            for i in range(ncm):
+                acc[i] += gj * tmp[i]
+        for i in range(ncm):  # 1 / sqrt(nn), 0 for a zero row (it constrains nothing), over contiguous moves
+            nn = acc[i]
+            acc[i] = 1.0 / math.sqrt(nn) if nn > 1e-300 else 0.0
+        lim = gl[r]
+        for i in range(ncm):
             d = ms + i * nc + r
-            g = Gm[r]
-            p0 = rptr[d]
-            nn = 0.0
-            for j in range(nu):
-                cval[p0 + j] = g[j]
-                Hj = Hinv[c0 + j]
-                a = 0.0
-                for l in range(nu):
-                    a += Hj[c0 + l] * g[l]
-                nn += g[j] * a
-            if nn > 1e-300:
-                sg = 1.0 / math.sqrt(nn)
-                sig[d] = sg
-                lo[d] = -gl[r] * sg
-                hi[d] = gl[r] * sg
-            else:  # a zero row constrains nothing
-                sig[d] = 0.0
+            sg = acc[i]
+            sig[d] = sg
+            if sg > 0.0:
+                lo[d] = -lim * sg
+                hi[d] = lim * sg
+            else:
                 lo[d] = -INF
                 hi[d] = INF
+
+
+@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
+def _gemv(K, e, x):  # pragma: no cover - compiled
+    """x = K e for K (n, r), four rows at a time (each element of e loaded once per four rows).
+
+    The 6D pose's K is 300 x 300: 11 us instead of 16 us one row at a time (hot cache, measured).
+    """
+    n, nr = K.shape
+    i = 0
+    while i + 4 <= n:
+        K0 = K[i]
+        K1 = K[i + 1]
+        K2 = K[i + 2]
+        K3 = K[i + 3]
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        for q in range(nr):
+            v = e[q]
+            s0 += K0[q] * v
+            s1 += K1[q] * v
+            s2 += K2[q] * v
+            s3 += K3[q] * v
+        x[i] = s0
+        x[i + 1] = s1
+        x[i + 2] = s2
+        x[i + 3] = s3
+        i += 4
+    while i < n:
+        Ki = K[i]
+        s = 0.0
+        for q in range(nr):
+            s += Ki[q] * e[q]
+        x[i] = s
+        i += 1
+
+
+@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
+def _move_update(pred, aT, anz, du, ny, N):  # pragma: no cover - compiled
+    """pred += A du: the move du (nu,) on the output-major prediction (aT[j, o * N + i] = a[i, o, j]).
+
+    A kernel of its own, on one output's contiguous rows at a time: written
+    inside :func:`qdmc_kernel` the loop ran scalar (12 us for the 6D pose's
+    300 x 6 x 6 instead of 3.6 us, measured).
+    """
+    for j in range(du.shape[0]):
+        d = du[j]
+        if d != 0.0:
+            aj = aT[j]
+            for o in range(ny):
+                if anz[j * ny + o]:
+                    po = pred[o * N : (o + 1) * N]
+                    ao = aj[o * N : (o + 1) * N]
+                    for r in range(N):
+                        po[r] += ao[r] * d
 
 
 @njit("int64(float64[::1], int64[::1], float64[:, ::1], float64[::1])", cache=True, nogil=True, boundscheck=False,
@@ -386,12 +461,7 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
         for q in range(nr):
             eg[q] = err[eidx[q]]
         # the unconstrained minimiser x_u = K e
-        for i in range(n):
-            Ki = K[i]
-            s = 0.0
-            for q in range(nr):
-                s += Ki[q] * eg[q]
-            xu[i] = s
+        _gemv(K, eg, xu)
         if m > 0:
             lo0 = F[t[_T_LO0] : t[_T_LO0] + m]
             hi0 = F[t[_T_HI0] : t[_T_HI0] + m]
@@ -415,19 +485,18 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
                 v = (u[ri[q]] if rk[q] == ROW_U else free[ri[q]]) * sig[i]
                 lo[i] = lo0[i] - v
                 hi[i] = hi0[i] - v
-            _row_values(chain, rptr, ccol, cval, sig, xu, raw, yu)
             S = F[t[_T_S] : t[_T_S] + m * m].reshape((m, m))
             G = F[t[_T_G] : t[_T_G] + m * n].reshape((m, n))
             L = F[t[_T_L] : t[_T_L] + cap * cap].reshape((cap, cap))
             V = F[t[_T_V] : t[_T_V] + _NV * cap].reshape((_NV, cap))
             IW = I[t[_T_IW] : t[_T_IW] + 1 + 2 * cap + m]
-            if t[_T_MS] < m and I[_H_GNEW]:
-                _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, cval, rptr)
-                _row_values(chain, rptr, ccol, cval, sig, xu, raw, yu)
             ms = t[_T_MS]
+            if ms < m and I[_H_GNEW]:
+                _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, yv)
             Hinv = F[t[_T_HINV] : t[_T_HINV] + (n * n if ms < m else 1)].reshape((n, n) if ms < m else (1, 1))
             nc = max(I[_H_NGC], 1)
             Gm = F[I[_H_GM] : I[_H_GM] + nc * nu].reshape((nc, nu))
+            _row_values_split(chain, rptr, ccol, cval, sig, xu, raw, yu, ms, Gm, nc, nu)
             st, it = dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V, IW, yv, itlim,
                                 Hinv, Gm, ms, nc, nu)
             iters += it
@@ -484,12 +553,7 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
         d = dU[j]
         du[j] = d
         u[j] += d
-        if d != 0.0:
-            aj = aT[j]
-            for o in range(ny):
-                if anz[j * ny + o]:
-                    for r in range(o * N, (o + 1) * N):
-                        pred[r] += aj[r] * d
+    _move_update(pred, aT, anz, du, ny, N)
     return status
 
 

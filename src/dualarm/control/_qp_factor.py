@@ -192,19 +192,50 @@ def _row_values(chain, rptr, ccol, cval, sig, x, raw, y):  # pragma: no cover - 
 
 
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, coef, na, y, dyn):  # pragma: no cover - compiled
+def _row_values_split(chain, rptr, ccol, cval, sig, x, raw, y, ms, Gm, nc, nu):  # pragma: no cover - compiled
+    """y = normalised C x: the static rows 0..ms-1 as :func:`_row_values`, the dynamic rows ms.. dense.
+
+    Dynamic row ``ms + i * nc + r`` is row r of the move matrix Gm (nc, nu)
+    on the moves ``x[i * nu : (i + 1) * nu]`` (its sparse entries hold the
+    same values; read densely it skips the column look-ups and the chain).
+    """
+    m = y.shape[0]
+    for i in range(ms):
+        c = chain[i]
+        s = raw[c] if c >= 0 else 0.0
+        for p in range(rptr[i], rptr[i + 1]):
+            s += cval[p] * x[ccol[p]]
+        raw[i] = s
+        y[i] = s * sig[i]
+    d = ms
+    c0 = 0
+    while d < m:
+        for r in range(nc):
+            g = Gm[r]
+            s = 0.0
+            for j in range(nu):
+                s += g[j] * x[c0 + j]
+            raw[d] = s
+            y[d] = s * sig[d]
+            d += 1
+        c0 += nu
+
+
+@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
+def _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, coef, na, y, ms, Gm, nc, nu):  # pragma: no cover - compiled
     """Normalised C x at ``x = x_u - sum_k coef[k] G[W[k]]``, the cheaper way round.
 
     Either ``yu - sum_k coef[k] S[W[k], :]`` (m per row of W) or x itself (n
-    per row of W) and then the sparse rows of C.
+    per row of W) and then the rows of C (always, with dynamic rows from
+    ``ms`` on: S holds no entries for them).
     """
     m = y.shape[0]
     n = x.shape[0]
-    if dyn or n * na + 2 * rptr[m] < m * na:
+    if ms < m or n * na + 2 * rptr[m] < m * na:
         for i in range(n):
             x[i] = xu[i]
         _sub_rows(G, W, coef, na, x)
-        _row_values(chain, rptr, ccol, cval, sig, x, raw, y)
+        _row_values_split(chain, rptr, ccol, cval, sig, x, raw, y, ms, Gm, nc, nu)
     else:
         for i in range(m):
             y[i] = yu[i]

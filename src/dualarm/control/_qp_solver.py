@@ -76,6 +76,7 @@ from dualarm.control._qp_factor import (  # noqa: F401 - the factor's names, re-
     _ldl_add,
     _ldl_remove,
     _row_values,
+    _row_values_split,
     _sub_rows,
     _values,
     njit,
@@ -209,7 +210,7 @@ def dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V,
                 # dual feasible: the primal point of lam*, and its most violated row
                 yy = yu
                 if na > 0:
-                    _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, lst, na, y, ms < m)
+                    _values(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, W, lst, na, y, ms, Gm, nc, nu)
                     yy = y
                 add = -1
                 sadd = 0

@@ -5,16 +5,17 @@
 prediction, the error against the reference, one QP per independent block
 of inputs and outputs (with the joint-speed move matrix's rows updated when
 it changes), the prediction update with the first move, and on a failed QP
-the safe move instead.  The solver's names are re-exported here.
+the safe move instead (its array kernels, the dynamic rows' refresh, K e and
+the prediction update, are in :mod:`dualarm.control._qp_dynamic`).  The
+solver's names are re-exported here.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from dualarm._jitcache import drop_stale
+from dualarm.control._qp_dynamic import gemv, move_update, update_dynamic
 from dualarm.control._qp_solver import (  # noqa: F401 - the solver's names, re-exported for the controller and the tests
     _FM,
     _NV,
@@ -255,133 +256,6 @@ class QDMCPack:
         return out
 
 
-@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, scratch):  # pragma: no cover - compiled
-    """The rows ``|G du(k+i)| <= g`` of one block after G changed: their normalisation and bounds.
-
-    Their values are G's own (the pack's move matrix), read from there by
-    :func:`_row_values_split`, :func:`_gram` and :func:`_dynamic_row`; their
-    sparse entries (cval) are not used.
-
-    The working set first loses its dynamic rows (the factor of the others
-    does not change); the solve adds back those that bind, forming their
-    H^-1 rows and Gram entries then (:func:`_dynamic_row`, :func:`_gram`).
-    Cost: nu^2 + nu per row (the diagonal blocks of H^-1, stored at _T_HB
-    move-last so that the loops over the moves are contiguous);
-    ``scratch``: 2 * move_matrix_moves floats.
-    """
-    n = t[_T_N]
-    m = t[_T_M]
-    ms = t[_T_MS]
-    ncm = t[_T_NCM]
-    nu = I[_H_NU]
-    nc = I[_H_NGC]
-    cap = t[_T_CAP]
-    W = IW[1 : 1 + cap]
-    side = IW[1 + cap : 1 + 2 * cap]
-    inW = IW[1 + 2 * cap : 1 + 2 * cap + m]
-    na = IW[0]
-    k = na - 1
-    while k >= 0:
-        if W[k] >= ms:
-            _remove(L, V, W, side, inW, na, k)
-            na -= 1
-        k -= 1
-    IW[0] = na
-    Gm = F[I[_H_GM] : I[_H_GM] + nc * nu].reshape((nc, nu))
-    gl = F[I[_H_GL] : I[_H_GL] + nc]
-    HB = F[t[_T_HB] : t[_T_HB] + nu * nu * ncm].reshape((nu, nu, ncm))  # HB[j, l, i] = H^-1[i nu + j, i nu + l]
-    acc = scratch[:ncm]
-    tmp = scratch[ncm : 2 * ncm]
-    for r in range(nc):
-        g = Gm[r]
-        # nn_i = g' H^-1_ii g for every move i at once (the loops over the moves are contiguous)
-        for i in range(ncm):
-            acc[i] = 0.0
-        for j in range(nu):
-            for i in range(ncm):
-                tmp[i] = 0.0
-            for l in range(nu):
-                gl_ = g[l]
-                Hjl = HB[j, l]
-                for i in range(ncm):
-                    tmp[i] += Hjl[i] * gl_
-            gj = g[j]
-            for i in range(ncm):
-                acc[i] += gj * tmp[i]
-        for i in range(ncm):  # 1 / sqrt(nn), 0 for a zero row (it constrains nothing), over contiguous moves
-            nn = acc[i]
-            acc[i] = 1.0 / math.sqrt(nn) if nn > 1e-300 else 0.0
-        lim = gl[r]
-        for i in range(ncm):
-            d = ms + i * nc + r
-            sg = acc[i]
-            sig[d] = sg
-            if sg > 0.0:
-                lo[d] = -lim * sg
-                hi[d] = lim * sg
-            else:
-                lo[d] = -INF
-                hi[d] = INF
-
-
-@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def _gemv(K, e, x):  # pragma: no cover - compiled
-    """x = K e for K (n, r), four rows at a time (each element of e loaded once per four rows).
-
-    The 6D pose's K is 300 x 300: 11 us instead of 16 us one row at a time (hot cache, measured).
-    """
-    n, nr = K.shape
-    i = 0
-    while i + 4 <= n:
-        K0 = K[i]
-        K1 = K[i + 1]
-        K2 = K[i + 2]
-        K3 = K[i + 3]
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        s3 = 0.0
-        for q in range(nr):
-            v = e[q]
-            s0 += K0[q] * v
-            s1 += K1[q] * v
-            s2 += K2[q] * v
-            s3 += K3[q] * v
-        x[i] = s0
-        x[i + 1] = s1
-        x[i + 2] = s2
-        x[i + 3] = s3
-        i += 4
-    while i < n:
-        Ki = K[i]
-        s = 0.0
-        for q in range(nr):
-            s += Ki[q] * e[q]
-        x[i] = s
-        i += 1
-
-
-@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def _move_update(pred, aT, anz, du, ny, N):  # pragma: no cover - compiled
-    """pred += A du: the move du (nu,) on the output-major prediction (aT[j, o * N + i] = a[i, o, j]).
-
-    A kernel of its own, on one output's contiguous rows at a time: written
-    inside :func:`qdmc_kernel` the loop ran scalar (12 us for the 6D pose's
-    300 x 6 x 6 instead of 3.6 us, measured).
-    """
-    for j in range(du.shape[0]):
-        d = du[j]
-        if d != 0.0:
-            aj = aT[j]
-            for o in range(ny):
-                if anz[j * ny + o]:
-                    po = pred[o * N : (o + 1) * N]
-                    ao = aj[o * N : (o + 1) * N]
-                    for r in range(N):
-                        po[r] += ao[r] * d
-
-
 @njit("int64(float64[::1], int64[::1], float64[:, ::1], float64[::1])", cache=True, nogil=True, boundscheck=False,
       error_model="numpy", fastmath=_FM)
 def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
@@ -461,7 +335,7 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
         for q in range(nr):
             eg[q] = err[eidx[q]]
         # the unconstrained minimiser x_u = K e
-        _gemv(K, eg, xu)
+        gemv(K, eg, xu)
         if m > 0:
             lo0 = F[t[_T_LO0] : t[_T_LO0] + m]
             hi0 = F[t[_T_HI0] : t[_T_HI0] + m]
@@ -491,11 +365,13 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
             V = F[t[_T_V] : t[_T_V] + _NV * cap].reshape((_NV, cap))
             IW = I[t[_T_IW] : t[_T_IW] + 1 + 2 * cap + m]
             ms = t[_T_MS]
-            if ms < m and I[_H_GNEW]:
-                _update_dynamic(F, I, t, L, V, IW, lo, hi, sig, yv)
             Hinv = F[t[_T_HINV] : t[_T_HINV] + (n * n if ms < m else 1)].reshape((n, n) if ms < m else (1, 1))
             nc = max(I[_H_NGC], 1)
             Gm = F[I[_H_GM] : I[_H_GM] + nc * nu].reshape((nc, nu))
+            if ms < m and I[_H_GNEW]:
+                ncm = t[_T_NCM]
+                HB = F[t[_T_HB] : t[_T_HB] + nu * nu * ncm].reshape((nu, nu, ncm))
+                update_dynamic(L, V, IW, lo, hi, sig, yv, HB, Gm, F[I[_H_GL] : I[_H_GL] + nc], ms)
             _row_values_split(chain, rptr, ccol, cval, sig, xu, raw, yu, ms, Gm, nc, nu)
             st, it = dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V, IW, yv, itlim,
                                 Hinv, Gm, ms, nc, nu)
@@ -553,12 +429,12 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
         d = dU[j]
         du[j] = d
         u[j] += d
-    _move_update(pred, aT, anz, du, ny, N)
+    move_update(pred, aT, anz, du, ny, N)
     return status
 
 
 __all__ = ["BAD_INPUT", "DualQP", "HAVE_NUMBA", "INF", "INFEASIBLE", "ITERLIMIT", "NON_FINITE", "OPTIMAL", "QDMCPack", "ROW_CONST",
            "ROW_FREE", "ROW_U", "dual_solve", "factor_block", "qdmc_kernel", "sparse_rows"]
 
-# the kernels above call the solver's kernels: a change there must recompile them
-drop_stale(qdmc_kernel, __file__, ["control/_qp_solver.py", "control/_qp_factor.py"])
+# the kernel above calls the solver's and the dynamic rows' kernels: a change there must recompile it
+drop_stale(qdmc_kernel, __file__, ["control/_qp_solver.py", "control/_qp_factor.py", "control/_qp_dynamic.py"])

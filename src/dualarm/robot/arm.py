@@ -12,6 +12,7 @@ toolbox's C++ routines (``eval``, ``jacob0``, ``ik_LM``) do all the work.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import roboticstoolbox as rtb
@@ -35,6 +36,29 @@ class DHJoint:
     alpha_rad: float
     offset_rad: float = 0.0
     qlim_rad: tuple[float, float] = (-np.pi, np.pi)
+
+
+@lru_cache(maxsize=32)
+def _toolbox_model(name: str | None, dh: tuple[DHJoint, ...] | None):
+    """(the toolbox's DH robot, its ETS) per model name or DH table, built once per process.
+
+    Building them is most of an :class:`Arm`'s cost (about 20 ms for the
+    Puma 560, deep copies of the elementary transforms); a cell builds two
+    arms and a study many cells of the same models.  Both are only read
+    afterwards (the kinematics go through the ETS's compiled handle), so the
+    arms of one model share them.
+    """
+    robot = _dh_robot(name, list(dh) if dh is not None else None)
+    return robot, robot.ets()
+
+
+@lru_cache(maxsize=64)
+def _placed_ets(name: str | None, dh: tuple[DHJoint, ...] | None, base: bytes, tool: bytes):
+    """(base * ETS * tool, base * ETS) for an arm placed at ``base`` with ``tool`` (4x4 float64 bytes), built once."""
+    _, ets = _toolbox_model(name, dh)
+    B = ET.SE3(np.frombuffer(base, dtype=float).reshape(4, 4).copy())
+    Tt = ET.SE3(np.frombuffer(tool, dtype=float).reshape(4, 4).copy())
+    return ETS(B) * ets * ETS(Tt), ETS(B) * ets
 
 
 def _dh_robot(name: str | None, dh: list[DHJoint] | None) -> "rtb.DHRobot":
@@ -66,15 +90,25 @@ class Arm:
     """
 
     def __init__(self, model: str = "Puma560", base=None, tool=None, dh: list[DHJoint] | None = None, name: str = ""):
-        robot = _dh_robot(model, dh)
+        key = (None, tuple(dh)) if dh is not None else (model, None)
+        try:
+            hash(key)
+        except TypeError:  # a DH row with unhashable fields (a list of limits): built for this arm alone
+            key = None
+        robot, robot_ets = _toolbox_model(*key) if key else _toolbox_model.__wrapped__(None, tuple(dh))
         if robot.n != 6:
             raise ConfigError(f"model {model!r} has {robot.n} joints; a 6-DOF arm is required", "model")
         self.model = "custom" if dh is not None else model
         self.name = name or self.model
-        self.base = np.eye(4) if base is None else np.asarray(base, dtype=float)
-        self.tool = np.eye(4) if tool is None else np.asarray(tool, dtype=float)
-        self._ets = ETS(ET.SE3(self.base)) * robot.ets() * ETS(ET.SE3(self.tool))
-        self._base_only = ETS(ET.SE3(self.base)) * robot.ets()
+        self.base = np.eye(4) if base is None else np.array(base, dtype=float)
+        self.tool = np.eye(4) if tool is None else np.array(tool, dtype=float)
+        # the toolbox's objects per model and placement, shared by arms built alike (see _toolbox_model)
+        if key:
+            self._ets, self._base_only = _placed_ets(*key, np.ascontiguousarray(self.base).tobytes(),
+                                                     np.ascontiguousarray(self.tool).tobytes())
+        else:
+            self._ets = ETS(ET.SE3(self.base)) * robot_ets * ETS(ET.SE3(self.tool))
+            self._base_only = ETS(ET.SE3(self.base)) * robot_ets
         self.n = 6
         self.qlim = np.array(robot.qlim, dtype=float)  # (2, n) rad
         self.q_nominal = np.asarray(getattr(robot, "qn", np.zeros(6)), dtype=float)

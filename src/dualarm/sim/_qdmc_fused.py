@@ -113,4 +113,4 @@ def pack_scratch() -> np.ndarray:
 
 __all__ = ["joint_move_matrix_into", "pack_scratch", "qdmc_fused_step", "qdmc_record"]
 
-drop_stale(qdmc_fused_step, __file__, ["control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py"])
+drop_stale(qdmc_fused_step, __file__, ["control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "control/_qp_dynamic.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py"])

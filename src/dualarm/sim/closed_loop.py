@@ -30,7 +30,7 @@ import threading
 from contextlib import contextmanager
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from dualarm.control import DMC, PID, QDMC, _qp
 from dualarm.control._kernels import HEADER, time_major
@@ -381,6 +381,7 @@ def _simulate(scenario, controllers, engine) -> SimResult:
 _blas_lock = threading.Lock()
 _blas_users = 0
 _blas_limiter = None
+_blas_controller = None  # threadpoolctl's view of the loaded libraries: found once (scanning them took 10-20 ms a call)
 
 
 @contextmanager
@@ -392,10 +393,12 @@ def single_thread_blas():
     microseconds).  The first caller in sets the limit, the last one out
     restores what was there.
     """
-    global _blas_users, _blas_limiter
+    global _blas_users, _blas_limiter, _blas_controller
     with _blas_lock:
         if _blas_users == 0:
-            _blas_limiter = threadpool_limits(limits=1, user_api="blas")
+            if _blas_controller is None:
+                _blas_controller = ThreadpoolController()
+            _blas_limiter = _blas_controller.limit(limits=1, user_api="blas")
         _blas_users += 1
     try:
         yield

@@ -35,6 +35,8 @@ CHECKED_IN = {
     "seam-line": "test_golden_presets.py",
     "seam-circle": "test_golden_presets.py",
     "seam-line-faults": "test_faults_preset.py",
+    "paper-dynamics": "test_physics_presets.py",
+    "seam-line-dynamics": "test_physics_presets.py",
 }
 
 

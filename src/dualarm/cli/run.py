@@ -23,7 +23,7 @@ RUN_FILES = (
     "the paper's claims; status (ok or failed), error, warnings",
     "scenario.json      the validated scenario that was run",
     "timeseries.csv     one row per sample: reference, actual, prediction, command, master end, joints "
-    "(unless outputs.timeseries = false)",
+    "(physics plant: and joint torques) (unless outputs.timeseries = false)",
     "fig4_arms.png      both arms at four instants, and the end paths",
     "fig5_prediction.png  actual and predicted trajectory with prediction horizons",
     "fig6_dmc_vs_pid.png  the controllers over the first second",
@@ -31,6 +31,7 @@ RUN_FILES = (
     "fig8_limits.png    command and joint speeds against their limits, orientation error",
     "fig9_seam_error.png  (seams) torch-to-seam position and orientation error",
     "fig10_faults.png   (faults, supervisor) torch-to-seam error with the fault windows and supervisor states",
+    "fig11_torques.png  (physics plant) every joint's torque against its limit, slave and master",
     "events.json        (faults, supervisor) [{t_s, kind, detail, controller}]: fault starts and ends, supervisor "
     "transitions with their reasons, rejected frames per second",
     f"{MARKER}     marks the directory as dualarm's (version, command), so a later run may replace it",

@@ -150,14 +150,12 @@ class PhysicsArm:
             mujoco.mj_fwdPosition(m, s)
             mujoco.mj_fwdVelocity(m, s)
             mujoco.mj_mulM(m, s, res, qdd[k])
-            g = self.gravity_of(s)
+            # qfrc_bias = c(q, qd) + g(q); the gravity compensation's own force is exactly g(q)
+            g = s.qfrc_gravcomp if self.drive == "pd" else self._gravity_at_rest(s)
             out[k] = res + s.qfrc_bias - g + m.dof_damping * qd[k] + self.kv * qd[k]
         return out
 
-    def gravity_of(self, s) -> np.ndarray:
-        """Gravity torques of data ``s`` after its position stage: qfrc_bias at zero velocity (not recomputed here when s is at rest)."""
-        if not np.any(s.qvel):
-            return s.qfrc_bias.copy()
+    def _gravity_at_rest(self, s) -> np.ndarray:
         v = s.qvel.copy()
         s.qvel[:] = 0.0
         mujoco.mj_fwdVelocity(self.model, s)

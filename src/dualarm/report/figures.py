@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 
 from dualarm.report.figures_beyond import draw_fig8_limits, draw_fig9_seam_error, fig8_limits, fig9_seam_error
 from dualarm.report.figures_faults import draw_fig10_faults, fig10_faults, supervised_runs
+from dualarm.report.figures_torques import draw_fig11_torques, fig11_torques, torque_runs
 from dualarm.report.plotting import (
     AXES,
     C_DMC,
@@ -58,6 +59,7 @@ FIGURE_FILES = {
     "fig8_limits": "fig8_limits.png",
     "fig9_seam_error": "fig9_seam_error.png",
     "fig10_faults": "fig10_faults.png",
+    "fig11_torques": "fig11_torques.png",
 }
 
 # --------------------------------------------------------------------------- fig. 4
@@ -389,6 +391,8 @@ def write_figures(result, out_dir) -> dict[str, Path]:
         funcs["fig9_seam_error"] = fig9_seam_error
     if supervised_runs(result):  # faults and the safety supervisor
         funcs["fig10_faults"] = fig10_faults
+    if torque_runs(result):  # the physics plant
+        funcs["fig11_torques"] = fig11_torques
     return {name: f(result, out / FIGURE_FILES[name]) for name, f in funcs.items()}
 
 
@@ -406,6 +410,8 @@ def draw_figure(name: str, result, **kwargs) -> Figure:
     """The :class:`~matplotlib.figure.Figure` of figure ``name`` (a key of ``FIGURE_FILES``), not written."""
     if name == "fig10_faults":  # supervised runs only (faults, supervisor.enabled)
         return draw_fig10_faults(result, **kwargs)
+    if name == "fig11_torques":  # physics-plant runs only
+        return draw_fig11_torques(result, **kwargs)
     if name not in DRAW:
         raise ValueError(f"unknown figure {name!r}; choose one of {', '.join(DRAW)}")
     return DRAW[name](result, **kwargs)

@@ -20,6 +20,10 @@ replaced by ``_``, e.g. ``qdmc:pose`` -> ``qdmc_pose``)::
     {c}_orientation_error_deg    angle (deg) between the torch and its desired orientation
     {c}_rot_desired_{x,y,z}_deg  desired torch orientation, as a rotation vector (deg)
     {c}_rot_actual_{x,y,z}_deg   torch orientation, as a rotation vector (deg)
+    {c}_tau_slave_{1..6}_N_m     physics plant only: the slave's joint torques (N m; N for a
+                                 prismatic joint) at the end of each period, drive + gravity
+                                 compensation, clamped to the limits
+    {c}_tau_master_{1..6}_N_m    physics plant only: the master's joint torques
 
 The rotation vectors are those the pose controllers track: the rotation
 (axis times angle, in degrees, axes of the task frame) that takes the torch
@@ -126,6 +130,13 @@ def _columns(result) -> tuple[list[str], list[np.ndarray]]:
                 for i, ax in enumerate("xyz"):
                     names.append(f"{pre}_rot_{what}_{ax}_deg")
                     cols.append(rv[:, i])
+        for short, attr in (("tau_slave", "torque_slave"), ("tau_master", "torque_master")):
+            tau = getattr(run, attr, None)
+            if tau is not None:
+                tau = _pad(np.asarray(tau, dtype=float).reshape(m, -1), n)
+                for j in range(tau.shape[1]):
+                    names.append(f"{pre}_{short}_{j + 1}_N_m")
+                    cols.append(tau[:, j])
     return names, cols
 
 

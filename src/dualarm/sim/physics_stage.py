@@ -48,12 +48,16 @@ class CellPhysics:
         if self.master.drive == "computed_torque":  # each joint is the kinematic servo: its commands, as the kinematic plant's
             self.m_target = np.asarray(cell.master_feedforward(), dtype=float)
             self.m_ff = np.zeros_like(self.m_target)
-        else:
-            qd = np.gradient(q, T, axis=0)
-            qdd = np.gradient(qd, T, axis=0)
-            ff = self.master.feedforward(q, qd, qdd)
-            self.m_target = 0.5 * (q[:-1] + q[1:])
-            self.m_ff = 0.5 * (ff[:-1] + ff[1:])
+        else:  # the plan's inverse dynamics, once per cell (every controller's run reuses it)
+            memo = cell.__dict__.setdefault("_physics_master_ff", {})
+            key = (q.tobytes(), self.master.kv.tobytes())
+            if key not in memo:
+                qd = np.gradient(q, T, axis=0)
+                qdd = np.gradient(qd, T, axis=0)
+                ff = self.master.feedforward(q, qd, qdd)
+                memo.clear()
+                memo[key] = (0.5 * (q[:-1] + q[1:]), 0.5 * (ff[:-1] + ff[1:]))
+            self.m_target, self.m_ff = memo[key]
         n = cell.samples + 1
         self.tau_slave = np.zeros((n, self.slave.n))
         self.tau_master = np.zeros((n, self.master.n))

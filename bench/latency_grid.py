@@ -40,7 +40,7 @@ def measure(sensor: dict, disturbance: dict, estimator: str | None, seam_mm: flo
     sc = scenario(sensor, disturbance, estimator, seam_mm)
     m = simulate(sc).metrics
     c = m["controllers"]["dmc"]
-    return c["relative_position_error_mm"]["rms"], m["no_tracking_mm"]["rms"], c["limits"]["command_speed_max_m_s"] / (sc.path.speed_mm_s * 1e-3)
+    return c["relative_position_error_mm"]["rms"], c["no_tracking_mm"]["rms"], c["limits"]["command_speed_max_m_s"] / (sc.path.speed_mm_s * 1e-3)
 
 
 def main(argv=None) -> None:

@@ -67,10 +67,17 @@ def test_the_kalman_bank_in_the_loop_beats_holding():
     d["path"]["start_mm"], d["path"]["end_mm"] = [0.0, -20.0, 0.0], [0.0, 20.0, 0.0]
     d["sensor"].update(estimator="kalman", deviation_filter_hz=0.0, latency_ms=20.0)
     d["disturbance"]["vibration_frequency_hz"] = 3.0
-    out = {}
+    out, ratio = {}, {}
     for est in ("kalman", "hold"):
         d["sensor"]["estimator"] = est
-        m = simulate(scenario_from_dict(d)).metrics
-        out[est] = m["controllers"]["dmc"]["relative_position_error_mm"]["rms"]
-    # no tracking would be the vibration's RMS, 0.2 / sqrt(2) = 0.141 mm
-    assert out["kalman"] < 0.5 * 0.2 / math.sqrt(2) and out["kalman"] < 0.6 * out["hold"], out
+        c = simulate(scenario_from_dict(d)).metrics["controllers"]["dmc"]
+        out[est] = c["relative_position_error_mm"]["rms"]
+        # no tracking is the vibration itself (the relative pose carries a translation unchanged): 0.2 / sqrt(2) mm
+        # RMS over the 1.9 s after the start ramp (5.7 periods), 0.2 mm at its peak (plus in quadrature the master's own
+        # lag behind its plan along the seam, 0.01 mm: 0.20025)
+        nt = c["no_tracking_mm"]
+        assert nt["rms"] == pytest.approx(0.2 / math.sqrt(2), rel=0.02) and nt["max"] == pytest.approx(math.hypot(0.2, 0.01), rel=1e-4)
+        ratio[est] = c["tracked_over_no_tracking"]
+        assert ratio[est]["rms"] == pytest.approx(out[est] / nt["rms"], rel=1e-12)
+        assert ratio[est]["max"] == pytest.approx(c["relative_position_error_mm"]["max"] / nt["max"], rel=1e-12)
+    assert ratio["kalman"]["rms"] < 0.5 and out["kalman"] < 0.6 * out["hold"], out

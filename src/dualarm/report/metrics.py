@@ -18,6 +18,16 @@ settling_time_s
     2 % settling time: the first time after which |e| stays within 2 % of the
     step (step axes) or of the reference's amplitude (other axes);
     ``null`` if it never settles within the run.
+no_tracking_mm
+    ``rms`` and ``max`` (t >= ``transient_s``) of the error a slave would
+    have following the master's plan alone, blind to the laser: the distance
+    between the torch's desired position from the master's actual end and
+    from its plan (the master's disturbance, slips and servo lag, carried
+    through the relative pose).
+tracked_over_no_tracking
+    ``relative_position_error_mm`` over ``no_tracking_mm`` (``rms`` and
+    ``max``): what the laser buys (below 1: tracking helps); ``null`` where
+    the master never leaves its plan.
 """
 
 from __future__ import annotations
@@ -104,6 +114,24 @@ def limit_metrics(run, scenario) -> dict:
     return out
 
 
+def no_tracking(run, transient_s: float) -> dict:
+    """``{"rms", "max"}`` (mm, t >= ``transient_s``) of the error of a slave that follows the master's plan only (no laser).
+
+    The torch's desired position from the master's actual end minus that from
+    its plan; ``None`` for a run with no sample after the transient.
+    """
+    after = run.t_s >= transient_s - 1e-12
+    after[0] = False
+    d = np.linalg.norm((run.reference - run.planned_reference)[after], axis=1) * 1e3
+    if d.size == 0:
+        return {"rms": None, "max": None}
+    return {"rms": float(np.sqrt(np.mean(d**2))), "max": float(d.max())}
+
+
+def _ratio(a, b) -> float | None:
+    return None if a is None or b is None or not b > 0.0 else _f(a / b)
+
+
 def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
     """Metrics of one controller's :class:`~dualarm.sim.result.ControllerRun`."""
     axes = {
@@ -124,6 +152,7 @@ def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
         "axes": axes,
         "relative_position_error": {"rms": _f(np.sqrt(np.mean(d**2)) / unit_m), "max": _f(d.max() / unit_m)},
         "relative_position_error_mm": {"rms": _f(np.sqrt(np.mean(d**2)) * 1e3), "max": _f(d.max() * 1e3)},
+        "no_tracking_mm": no_tracking(run, transient_s),
         "step_time_us": {
             "median": _f(np.median(st)),
             "p99": _f(np.percentile(st, 99)),
@@ -139,6 +168,8 @@ def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
         "sensor": dict(run.sensor_stats),
         "outputs": run.outputs,
     }
+    rel, none = out["relative_position_error_mm"], out["no_tracking_mm"]
+    out["tracked_over_no_tracking"] = {k: _ratio(rel[k], none[k]) for k in ("rms", "max")}
     if run.orientation_error_rad is not None:
         od = np.degrees(run.orientation_error_rad[after]) if after.any() else np.array([np.nan])
         out["orientation_error_deg"] = {"rms": _f(np.sqrt(np.mean(od**2))), "max": _f(od.max())}

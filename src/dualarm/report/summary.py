@@ -4,6 +4,9 @@ On the paper path the table has the paper's columns (error in paper units and
 mm, overshoot and settling time of the initial steps).  On a seam there is no
 step to settle or overshoot and lengths are millimetres already, so the table
 shows the error in mm only (RMS over the run, max after the start ramp).
+Where the master leaves its plan, two rows more: the error without tracking
+(the slave on the plan alone, mm, after the transient) and tracked / not
+tracked (the relative error's RMS and max over it).
 """
 
 from __future__ import annotations
@@ -17,6 +20,16 @@ def _fmt(v, spec: str = ".4f") -> str:
 
 def _is_seam(metrics: dict) -> bool:
     return "seam" in metrics or metrics.get("units", {}).get("length") == "mm"
+
+
+def _no_tracking_rows(t: Table, m: dict, ncols: int) -> None:
+    """The error without tracking (mm) and tracked / not tracked, RMS and max (``ncols`` columns)."""
+    pad = [""] * (ncols - 4)
+    nt, ratio = m.get("no_tracking_mm"), m.get("tracked_over_no_tracking")
+    if nt is None or nt["rms"] is None or not nt["rms"] > 0.0:
+        return
+    t.add_row("", "no tracking (mm)", _fmt(nt["rms"]), _fmt(nt["max"]), *pad)
+    t.add_row("", "tracked / none", _fmt(ratio["rms"], ".3f"), _fmt(ratio["max"], ".3f"), *pad)
 
 
 def _tail_rows(t: Table, m: dict, ncols: int, mm: bool) -> None:
@@ -44,6 +57,7 @@ def _seam_table(metrics: dict) -> Table:
             t.add_row(name if i == 0 else "", ax, _fmt(a["rms_error_mm"]), _fmt(a["max_abs_error_after_transient_mm"]))
         rel = m["relative_position_error_mm"]
         t.add_row("", "|torch-seam|", _fmt(rel["rms"]), _fmt(rel["max"]))
+        _no_tracking_rows(t, m, 4)
         _tail_rows(t, m, 4, mm=True)
     return t
 
@@ -71,6 +85,7 @@ def summary_table(metrics: dict) -> Table:
             )
         rel = m["relative_position_error"]
         t.add_row("", "|rel|", _fmt(rel["rms"]), _fmt(rel["max"], ".5f"), _fmt(m["relative_position_error_mm"]["max"], ".3f"), "", "")
+        _no_tracking_rows(t, m, 7)
         _tail_rows(t, m, 7, mm=False)
     return t
 

@@ -13,6 +13,7 @@ MAIN_METRICS = (
     "orientation_error_deg.max",
     "no_tracking.rms_mm",
     "no_tracking.max_mm",
+    "tracked_over_no_tracking.rms",
     "axes.x.max_abs_error_after_transient_mm",
     "step_time_us.p99",
     "limits.qp_fallbacks",

@@ -129,16 +129,6 @@ def cell_for(sc, cache: CellCache | None = None, calibration_error: dict | None 
     return cell, models
 
 
-def no_tracking(run, transient_s: float) -> dict:
-    """The error of a slave that follows the master's plan only (no laser): desired from the actual master end minus from the plan (mm)."""
-    after = run.t_s >= transient_s - 1e-12
-    after[0] = False
-    d = np.linalg.norm((run.reference - run.planned_reference)[after], axis=1) * 1e3
-    if d.size == 0:
-        return {"rms_mm": None, "max_mm": None}
-    return {"rms_mm": float(np.sqrt(np.mean(d**2))), "max_mm": float(d.max())}
-
-
 def simulate_cached(sc, controllers, cache: CellCache | None = None, calibration_error: dict | None = None, engine: str = "auto"):
     """:func:`dualarm.simulate` with the cell and the models from the cache; returns the SimResult (never raises on a failed run)."""
     from dualarm.report.metrics import compute_metrics
@@ -175,8 +165,9 @@ def flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
-#: per-controller metrics that are not columns (the failure's text is the row's error)
-_SKIP = ("failure", "outputs")
+#: per-controller metrics that are not columns (the failure's text is the row's error; no_tracking_mm is the
+#: no_tracking.* columns)
+_SKIP = ("failure", "outputs", "no_tracking_mm")
 
 
 def result_rows(result, controllers) -> list[dict]:
@@ -195,7 +186,8 @@ def result_rows(result, controllers) -> list[dict]:
             "warnings": "; ".join(warns) if warns else None,
         }
         row.update(flatten(cm))
-        row.update(flatten({"no_tracking": no_tracking(run, result.transient_s)}))
+        nt = m["controllers"][name].get("no_tracking_mm", {})
+        row.update(flatten({"no_tracking": {"rms_mm": nt.get("rms"), "max_mm": nt.get("max")}}))
         row["samples_run"] = int(len(run.t_s) - 1)
         rows.append(row)
     return rows
@@ -245,5 +237,5 @@ def warm() -> str:
     return "warm"
 
 
-__all__ = ["CellCache", "calibration_offset", "cell_for", "cell_key", "geometry_key", "no_tracking", "result_rows", "run_task",
+__all__ = ["CellCache", "calibration_offset", "cell_for", "cell_key", "geometry_key", "result_rows", "run_task",
            "simulate_cached", "warm"]

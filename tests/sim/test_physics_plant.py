@@ -35,10 +35,20 @@ def test_computed_torque_drives_without_friction_reproduce_the_kinematic_plant()
     assert r0.runs["dmc"].torque_slave is None
 
 
-def test_the_fused_engine_is_refused_with_the_field_named():
-    sc = load_scenario("paper").with_overrides({"plant.kind": "mujoco", "timing.samples": 50})
-    with pytest.raises(ConfigError, match="stepwise"):
-        simulate(sc, engine="fused")
+def test_fused_and_stepwise_runners_agree_bit_for_bit_on_the_physics_plant():
+    """Both runners call the one compiled period (MuJoCo's C library from numba): every recorded array equal, torques too,
+    through a protective stop (the braked posture as the slave's set-point) and on the computed-torque drive."""
+    sc = load_scenario("paper").with_overrides({
+        "plant.kind": "mujoco", "timing.samples": 300, "dmc.model_length": 150, "dmc.identification_step_mm": 10.0,
+        "run.controllers": ["dmc"], "supervisor.enabled": True,
+        "faults": [{"kind": "blackout", "start_s": 0.1, "duration_s": 0.15}], "supervisor.max_data_age_ms": 50.0,
+    })
+    for drive in ("pd", "computed_torque"):
+        s = sc.with_overrides({"plant.drive": drive})
+        a, b = simulate(s, engine="fused").runs["dmc"], simulate(s, engine="stepwise").runs["dmc"]
+        for f in ("actual", "command", "q_slave", "q_master", "torque_slave", "torque_master"):
+            assert np.array_equal(getattr(a, f), getattr(b, f)), (drive, f)
+        assert (a.supervisor_state == 2).any()  # the stop was taken
 
 
 @pytest.mark.parametrize("override, field", [

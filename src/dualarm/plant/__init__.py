@@ -4,8 +4,9 @@
 :mod:`dualarm.plant.physics` runs one arm under its joint drives
 (:class:`PhysicsArm`, the joint servo's interface); the closed loop's
 physics stage, both arms of a cell, is :class:`dualarm.sim.physics_stage.CellPhysics`.
-The kinematic plant (ideal joint servos) is :mod:`dualarm.sim.plant` with
-:mod:`dualarm.robot.servo`.  MuJoCo is imported only when a physics plant is built.
+:mod:`dualarm.plant._mj_kernel` is the one compiled period of an arm (MuJoCo's
+C library called from numba) that both use.  The kinematic plant (ideal
+joint servos) is :mod:`dualarm.sim.plant` with :mod:`dualarm.robot.servo`.
 """
 
 __all__ = ["PhysicsArm"]

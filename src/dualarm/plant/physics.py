@@ -19,6 +19,8 @@ the joint's torque limit,
 * ``tau_ff``: inverse-dynamics feedforward ``M(q) qdd + c(q, qd) + B qd +
   kv qd`` of a planned motion (the master; :meth:`PhysicsArm.feedforward`).
 
+One period is one compiled call (:func:`dualarm.plant._mj_kernel.arm_period`,
+MuJoCo's C library called from numba), the closed loop's too.
 The set-point (and the feedforward) is held over a control period; the
 drive law itself is MuJoCo's position actuator, evaluated at every physics
 step (``substeps`` per period, as a real drive's inner loop runs faster than
@@ -37,6 +39,7 @@ import mujoco
 import numpy as np
 
 from dualarm.errors import ConfigError
+from dualarm.plant._mj_kernel import arm_period
 from dualarm.plant.mjcf import build_model
 
 DRIVES = ("pd", "computed_torque")
@@ -83,9 +86,10 @@ class PhysicsArm:
         else:
             m.actuator_gainprm[:n, 0] = 0.0
             m.actuator_biasprm[:n, :3] = 0.0
-        self._ct_cmd = np.zeros(n)
-        self._M = np.zeros((n, n))
-        self._tau = np.zeros(n)
+        # the compiled period's constants and scratch (see kernel_args)
+        self._addr = np.array([m._address, self.data._address], dtype=np.int64)
+        self._cfg = np.array([self.substeps, 1.0 if ct else 0.0, self.wn, self.zeta])
+        self._acc, self._tau, self._zeros = np.zeros(n), np.zeros(n), np.zeros(n)
         self.reset(q_home)
 
     # ------------------------------------------------------------ state
@@ -178,23 +182,20 @@ class PhysicsArm:
         return kin + pot
 
     # ------------------------------------------------------------ stepping
+    @property
+    def kernel_args(self) -> tuple:
+        """What :func:`~dualarm.plant._mj_kernel.arm_period` takes besides the set-point and feedforward:
+        (addresses, ctrl, qpos, qvel, qfrc_bias, cfg, acc, tau), the data's arrays being its own memory."""
+        d = self.data
+        return (self._addr, d.ctrl, d.qpos, d.qvel, d.qfrc_bias, self._cfg, self._acc, self._tau)
+
     def step(self, q_cmd, tau_ff=None) -> np.ndarray:
         """One control period towards set-point ``q_cmd`` (rad; m), with feedforward ``tau_ff`` (N m) if given; returns q."""
-        d, m, n = self.data, self.model, self.n
-        d.ctrl[:n] = q_cmd
-        d.ctrl[n:] = 0.0 if tau_ff is None else tau_ff
-        if self.drive == "pd":
-            mujoco.mj_step(m, d, self.substeps)
-        else:
-            ff = d.ctrl[n:].copy()
-            qc = np.asarray(q_cmd, dtype=float)
-            for _ in range(self.substeps):
-                mujoco.mj_step1(m, d)
-                a = self.wn**2 * (qc - d.qpos) - 2 * self.zeta * self.wn * d.qvel
-                mujoco.mj_mulM(m, d, self._tau, a)
-                d.ctrl[n:] = self._tau + d.qfrc_bias + ff
-                mujoco.mj_step2(m, d)
-        return d.qpos.copy()
+        a = self.kernel_args
+        q = np.ascontiguousarray(q_cmd, dtype=float).reshape(self.n)
+        ff = self._zeros if tau_ff is None else np.ascontiguousarray(tau_ff, dtype=float).reshape(self.n)
+        arm_period(a[0], a[1], a[2], a[3], a[4], q, ff, a[5], a[6], a[7])
+        return self.data.qpos.copy()
 
 
 __all__ = ["DRIVES", "PhysicsArm"]

@@ -71,8 +71,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     it is called; an unreachable command ends the run early (the returned
     run's ``failure`` says where and why).
     """
-    use = _engine(engine, controller) if not cell.physics else _physics_engine(engine)
-    physics = None  # the physics stage (plant.kind = "mujoco")
+    use = _engine(engine, controller)
     cell = faulted_cell(cell)  # the master's faults (a slip, a stop) change what the master does
     K, T = cell.samples, cell.period_s
     P = cell.scenario.dmc.P
@@ -81,8 +80,13 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     sensor = LaserSensor(cell.sensor, T, seed=seed)
     sn = cell.scenario.sensor
     estimator = MasterEndEstimator.from_spec(sn, T, P)
+    physics = None  # the physics plant (plant.kind = "mujoco"): both arms in MuJoCo, at rest at their starts
+    if cell.physics:
+        from dualarm.sim.physics_stage import CellPhysics
+
+        physics = CellPhysics(cell)
     try:
-        pl, st, rc = loop.prepare(cell, outputs, sensor, estimator, supervision(cell, sensor))
+        pl, st, rc = loop.prepare(cell, outputs, sensor, estimator, supervision(cell, sensor), physics)
     except NotImplementedError as exc:  # an arm the compiled kinematics do not handle
         raise ConfigError(str(exc), "robot") from None
     y0 = loop.output_now(pl, st)
@@ -145,13 +149,8 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
                 if controller._G is not None:
                     joint_move_matrix_into(pl.s_consts, pl.s_jtype, q, pl.T_w_task, J6, G6)
                     controller.update_move_matrix(G6)
-        if cell.physics:
-            from dualarm.sim.physics_stage import CellPhysics
-
-            physics = CellPhysics(cell)
-            physics.reset(st.q_s, st.q_m)
         status = loop.run_stepwise(pl, st, rc, controller, hook, (controller._ws, ws_off, snap_free, snap_err) if on_ws else None,
-                                   snapshots, SNAPSHOT_EVERY, name, plant=physics)
+                                   snapshots, SNAPSHOT_EVERY, name)
         if is_qdmc and st.steps[0]:
             qp_iters[int(st.steps[0]) - 1] = controller.last_iterations
     steps = int(st.steps[0])
@@ -206,8 +205,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     why = (int(st.sup[S_WHY_J]), float(st.sup[S_WHY_V])) if supervised and st.sup[S_FINAL] != 0.0 else None
     torques = {}
     if physics is not None:
-        torques = {"torque_slave": physics.tau_slave[:m].copy(), "torque_master": physics.tau_master[:m].copy(),
-                   "torque_limits": physics.torque_limits}
+        torques = {"torque_slave": rc.tau_s[:m].copy(), "torque_master": rc.tau_m[:m].copy(), "torque_limits": physics.torque_limits}
     return ControllerRun(
         controller=name,
         t_s=np.arange(m) * T,
@@ -240,13 +238,6 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         supervisor_why=why,
         **torques,
     )
-
-
-def _physics_engine(engine: str) -> str:
-    """The runner of a physics plant: the stepwise loop (MuJoCo through its Python bindings)."""
-    if _check_engine(engine) == "fused":
-        raise ConfigError('the physics plant (plant.kind = "mujoco") runs in the stepwise loop; use engine "auto" or "stepwise"', "engine")
-    return "stepwise"
 
 
 def qp_iteration_stats(it: np.ndarray) -> dict:
@@ -326,8 +317,6 @@ def _simulate(scenario, controllers, engine) -> SimResult:
     from dualarm.report.metrics import compute_metrics
 
     entries = _entries(list(controllers) if controllers is not None else list(scenario.run.controllers), scenario)
-    if scenario.plant.kind == "mujoco":
-        _physics_engine(engine)
     if _check_engine(engine) == "fused":  # before any work: what the fused loop cannot run
         bad = [nm for nm, obj, _ in entries if (obj is None and parse_controller(nm)[0] == "qdmc" and not _qp.HAVE_NUMBA)
                or (obj is not None and not fusable(obj))]

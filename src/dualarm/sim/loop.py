@@ -67,6 +67,7 @@ from dualarm.coordination.supervisor import (  # noqa: F401 - the supervisor reg
 )
 from dualarm.robot._command_check import CHECK_OK, command_check
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into
+from dualarm.plant._mj_kernel import arm_period
 from dualarm.robot.servo import servo_step
 from dualarm.sim._qdmc_fused import qdmc_fused_step, qdmc_record
 from dualarm.sim.loop_data import (  # noqa: F401 - the run's data, importable from here as before
@@ -260,7 +261,8 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
         fail[4] = T_cmd[2, 3]
         return IK_FAILED
     _copy_rows(q_new, rc.q_s_cmd[k])
-    if pl.cfg_i[5] != 0:  # a physics plant moves the joints (run_stepwise calls it next)
+    if pl.cfg_i[5] != 0:  # the physics plant: both arms in MuJoCo
+        _physics(k, pl, st, rc, q_new)
         return OK
     servo_step(q_s, st.qd_s, q_new, phi, gam, vmax, amax, T, limited)
     servo_step(st.q_m, st.qd_m, pl.q_ff[k], phi, gam, vmax, amax, T, limited)
@@ -272,10 +274,30 @@ def _brake(k, pl, st, rc):  # pragma: no cover - compiled
     """Supervisor region: the slave decelerates to rest (:func:`~dualarm.coordination.supervisor.brake_step`), the master goes on."""
     q_s = st.q_s
     brake_step(st.sup, q_s, st.qd_s, pl.amax, pl.s_qlim, pl.cfg_f[0])
-    _copy_rows(q_s, rc.q_s_cmd[k])  # with a physics plant: the braked posture is the slave's set-point
-    if pl.cfg_i[5] == 0:
+    _copy_rows(q_s, rc.q_s_cmd[k])
+    if pl.cfg_i[5] != 0:  # the physics plant: the braked posture is the slave's set-point
+        _physics(k, pl, st, rc, rc.q_s_cmd[k])
+    else:
         servo_step(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[0], st.limited)
     return OK
+
+
+@njit(cache=True, nogil=True)
+def _physics(k, pl, st, rc, q_set):  # pragma: no cover - compiled
+    """The physics plant, period k -> k+1 (:func:`~dualarm.plant._mj_kernel.arm_period`): the slave towards ``q_set``,
+    the master to its plan's set-point with the plan's inverse dynamics; joint states into ``st``, torques into ``rc``."""
+    addr = pl.ph_addr
+    for a in range(2):
+        v = st.ph_s if a == 0 else st.ph_m
+        if a == 0:
+            arm_period(addr[0:2], v[0], v[1], v[2], v[3], q_set, st.ph_zero, pl.ph_cfg[0], st.ph_acc, st.ph_tau)
+            q, qd, tau = st.q_s, st.qd_s, rc.tau_s[k + 1]
+        else:
+            arm_period(addr[2:4], v[0], v[1], v[2], v[3], pl.m_target[k], pl.m_ff[k], pl.ph_cfg[1], st.ph_acc, st.ph_tau)
+            q, qd, tau = st.q_m, st.qd_m, rc.tau_m[k + 1]
+        _copy_rows(v[1], q)
+        _copy_rows(v[2], qd)
+        _copy_rows(v[4], tau)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
@@ -339,8 +361,7 @@ def run_fused(pl, st, rc, kind, ws, ws_off, pid_f, pid_st, snap_free, snap_err, 
     return observe(K, pl, st, rc)
 
 
-def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshots=None, snap_every: int = 100, name: str = "controller",
-                 plant=None) -> int:
+def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshots=None, snap_every: int = 100, name: str = "controller") -> int:
     """Every sample from Python: :func:`observe`, ``controller.step(y, reference)``, :func:`actuate`.
 
     ``before_step(q_slave)``, if given, runs before each step (QDMC's
@@ -348,10 +369,7 @@ def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshot
     snap_err) for a DMC on its compiled workspace: its predictions are read
     as :func:`run_fused` reads them; otherwise a controller with
     ``prediction`` gives ``next_prediction`` and, every ``snap_every``
-    samples, ``prediction[:, :3]`` into ``snapshots``.  ``plant``: a
-    physics stage (:class:`~dualarm.sim.physics_stage.CellPhysics`) whose
-    ``advance(k, st, rc)`` moves both arms after each :func:`actuate`
-    (``Plan.cfg_i[5]`` = 1 leaves the joints to it).  Returns the status.
+    samples, ``prediction[:, :3]`` into ``snapshots``.  Returns the status.
     """
     K = rc.reference.shape[0] - 1
     ny = st.u.shape[0]
@@ -378,8 +396,6 @@ def run_stepwise(pl, st, rc, controller, before_step=None, dmc_ws=None, snapshot
         status = actuate(k, pl, st, rc)
         if status != OK:
             return status
-        if plant is not None:
-            plant.advance(k, st, rc)
     return observe(K, pl, st, rc)
 
 
@@ -419,5 +435,5 @@ drop_stale(
     observe,
     __file__,
     ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/sensor.py",
-     "coordination/supervisor.py", "robot/_command_check.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/servo.py", "control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "sim/_qdmc_fused.py", "sim/loop_data.py"],
+     "coordination/supervisor.py", "robot/_command_check.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/servo.py", "control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "sim/_qdmc_fused.py", "sim/loop_data.py", "plant/_mj_kernel.py"],
 )

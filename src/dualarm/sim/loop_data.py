@@ -50,6 +50,10 @@ Plan = namedtuple(
         # the supervisor region: the laser's fault modes by sample, latency by acquisition (samples), the supervisor's settings,
         # the gate's plan transient rate by sample (n, 3) m/s
         "laser_mode", "lat_acq", "sup_cfg", "sup_tr",
+        # the physics plant (plant.kind = "mujoco"; dummies otherwise): [slave model, slave data, master model,
+        # master data] addresses, each arm's period settings (2, 4) (plant._mj_kernel.arm_period's cfg), the
+        # master's set-points and feedforward by period (n, 6)
+        "ph_addr", "ph_cfg", "m_target", "m_ff",
     ],
 )
 #: what changes during a run
@@ -65,6 +69,8 @@ State = namedtuple(
         "fail", "steps",  # why a run stopped; controller steps taken
         "laser_last", "sup",  # the supervisor region: the laser's last frame (a frozen laser repeats it), the supervisor's state,
         "sup_J", "sup_JJ", "sup_q", "sup_b3",  # and scratch: the command check's (Jacobian (6, n), 6x6, a posture), the gate's bounds
+        # the physics plant: each arm's MjData (ctrl, qpos, qvel, qfrc_bias, qfrc_actuator), its own memory; scratch
+        "ph_s", "ph_m", "ph_acc", "ph_tau", "ph_zero",
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -74,6 +80,7 @@ Record = namedtuple(
         "reference", "actual", "predicted", "command", "master_actual", "deviation",
         "R_actual", "R_desired", "q_m", "q_s", "q_s_cmd", "step_time",
         "sup_state", "sup_reason", "frame_flag",  # the supervisor region: state, transition reason, frame screening (int8)
+        "tau_s", "tau_m",  # the physics plant: joint torques (n, 6) N m at the end of each period (row 0: at rest); (1, 6) otherwise
     ],
 )
 
@@ -128,7 +135,24 @@ def dmc_offsets(controller, P: int) -> np.ndarray:
                      controller.N, controller.nu, P], dtype=np.int64)
 
 
-def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, State, Record]:
+def _physics_arrays(physics, n: int):
+    """The physics plant's Plan, State and Record arrays from a :class:`~dualarm.sim.physics_stage.CellPhysics` (or dummies of the same types)."""
+    z = np.zeros
+    if physics is None:
+        views = (z(12), z(6), z(6), z(6), z(6))
+        return (z(4, dtype=np.int64), z((2, 4)), z((1, 6)), z((1, 6))), (views, views, z(6), z(6), z(6)), (z((1, 6)), z((1, 6)))
+    s, m = physics.slave, physics.master
+    addr = np.concatenate([s.kernel_args[0], m.kernel_args[0]])
+    cfg = np.ascontiguousarray(np.stack([s.kernel_args[5], m.kernel_args[5]]))
+    views = tuple((a.data.ctrl, a.data.qpos, a.data.qvel, a.data.qfrc_bias, a.data.qfrc_actuator) for a in (s, m))
+    tau_s, tau_m = z((n, 6)), z((n, 6))
+    tau_s[0], tau_m[0] = s.data.qfrc_actuator, m.data.qfrc_actuator
+    c = np.ascontiguousarray
+    return ((addr, cfg, c(physics.m_target[:n], dtype=float), c(physics.m_ff[:n], dtype=float)),
+            (views[0], views[1], z(6), z(6), z(6)), (tau_s, tau_m))
+
+
+def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) -> tuple[Plan, State, Record]:
     """The run's arrays: constants from the cell, a fresh state, empty records.
 
     ``sensor`` is the run's fresh, seeded :class:`~dualarm.coordination.sensor.LaserSensor`
@@ -142,6 +166,8 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
     see :func:`dualarm.sim.faults.laser_fault_arrays`, and the gate's plan
     transient rate (n, 3) m/s, :func:`dualarm.sim.faults.plan_transient_rate`).  Raises
     NotImplementedError for an arm the compiled kinematics do not handle.
+    ``physics``: the run's :class:`~dualarm.sim.physics_stage.CellPhysics`
+    (both arms at rest at their starts) for ``plant.kind = "mujoco"``.
     """
     from dualarm.robot._kin_kernels import kin_table
 
@@ -156,6 +182,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
     noise, rot_noise, drop = sensor.draws(K // sensor.every + 1)
     cfg = sensor.config
     c = np.ascontiguousarray
+    ph_plan, ph_state, ph_rec = _physics_arrays(physics, n)
     if faults is None:
         sup_cfg, mode, fault_off, lat_acq = np.zeros(1), sensor.frame_modes(n), sensor.frame_fault_offsets(n), np.zeros(1, dtype=np.int64)
         tr = np.zeros((1, 3))
@@ -175,6 +202,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
                   1 if cell.scenario.plant.kind == "mujoco" else 0], dtype=np.int64),
         np.array([T, cfg.max_range_m, cfg.orientation_noise_std_rad], dtype=float),
         c(mode, dtype=np.int64), c(lat_acq, dtype=np.int64), c(sup_cfg, dtype=float), c(tr, dtype=float),
+        *ph_plan,
     )
     st = State(
         np.array(cell.q_slave_home, dtype=float), np.zeros(6), np.array(cell.q_master_plan[0], dtype=float), np.zeros(6),
@@ -187,11 +215,13 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None) -> tuple[Plan, S
         np.zeros(5), np.zeros(1, dtype=np.int64),
         sensor.last_frame, supervisor_state() if faults is not None else np.zeros(SUP_SIZE),
         np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(6), np.zeros(3),
+        *ph_state,
     )
     rc = Record(
         np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),
         np.zeros((n, 3, 3)), np.zeros((n, 3, 3)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros(K),
         np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.int8),
+        *ph_rec,
     )
     return pl, st, rc
 

@@ -1,12 +1,14 @@
 """The closed loop's physics stage: both arms of a cell as :class:`~dualarm.plant.physics.PhysicsArm` (``[plant] kind = "mujoco"``).
 
-Narrow on purpose: :meth:`CellPhysics.reset` puts both arms at rest,
-:meth:`CellPhysics.advance` runs one control period of both (the slave
-towards its joint command, the master along its plan with inverse-dynamics
-feedforward) and writes their joint states where the loop's next sample
-reads them.  The stepwise runner (:func:`dualarm.sim.loop.run_stepwise`)
-calls it after :func:`~dualarm.sim.loop.actuate`, which leaves the joints to
-it when the plan says so (``Plan.cfg_i[5]``).
+Both arms built at rest at their starts, and the master's set-points and
+feedforward along its plan; :func:`dualarm.sim.loop.prepare` hands their
+MuJoCo data to the loop, whose :func:`~dualarm.sim.loop.actuate` runs one
+control period of both arms in compiled code
+(:func:`dualarm.plant._mj_kernel.arm_period`, the kernel
+:meth:`PhysicsArm.step <dualarm.plant.physics.PhysicsArm.step>` calls), so
+the fused and the stepwise runner both take the physics plant.  A robot
+emulator takes a :class:`~dualarm.plant.physics.PhysicsArm` (``reset(q)``,
+``step(q_cmd, tau_ff) -> q``, ``qd``, ``torque``) per arm.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def physics_arm(cell, which: str, q_home):
 
 
 class CellPhysics:
-    """Both arms of a cell in MuJoCo; torques recorded per sample (N m; N for a prismatic joint).
+    """Both arms of a cell in MuJoCo (at rest at their starts), and the master's set-points ``m_target`` and feedforward ``m_ff`` by period.
 
     The master's set-point over period k is its plan half-way between samples
     k and k+1 (what a set-point held over the period tracks best), with the
@@ -58,26 +60,6 @@ class CellPhysics:
                 memo.clear()
                 memo[key] = (0.5 * (q[:-1] + q[1:]), 0.5 * (ff[:-1] + ff[1:]))
             self.m_target, self.m_ff = memo[key]
-        n = cell.samples + 1
-        self.tau_slave = np.zeros((n, self.slave.n))
-        self.tau_master = np.zeros((n, self.master.n))
-
-    def reset(self, q_slave, q_master) -> None:
-        """Both arms at rest at their starts (rad), the torques that hold them there as row 0."""
-        self.slave.reset(q_slave)
-        self.master.reset(q_master)
-        self.tau_slave[0] = self.slave.gravity(q_slave)
-        self.tau_master[0] = self.master.gravity(q_master)
-
-    def advance(self, k: int, st, rc) -> None:
-        """Period k -> k+1: the slave towards ``rc.q_s_cmd[k]``, the master along its plan; the new joint states into ``st``."""
-        s, m = self.slave, self.master
-        st.q_s[:] = s.step(rc.q_s_cmd[k])
-        st.qd_s[:] = s.data.qvel
-        st.q_m[:] = m.step(self.m_target[k], self.m_ff[k])
-        st.qd_m[:] = m.data.qvel
-        self.tau_slave[k + 1] = s.data.qfrc_actuator
-        self.tau_master[k + 1] = m.data.qfrc_actuator
 
     @property
     def torque_limits(self) -> dict:

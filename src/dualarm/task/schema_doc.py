@@ -135,7 +135,7 @@ DESCRIPTIONS: dict[str, str] = {
     "ARM.dynamics.damping_N_m_s_rad": "viscous friction at the joint, B G^2 (N m s/rad)",
     "ARM.dynamics.coulomb_N_m": "Coulomb friction at the joint (N m; N for a prismatic joint)",
     "ARM.dynamics.torque_limit_N_m": "joint torque limits, symmetric (N m; N for a prismatic joint)",
-    "plant.kind": '`"kinematic"`: ideal joint servos (`[servo]`); `"mujoco"`: both arms as rigid-body dynamics (MuJoCo) under torque-limited PD drives with gravity compensation (the master with inverse-dynamics feedforward of its plan); runs in the stepwise loop',
+    "plant.kind": '`"kinematic"`: ideal joint servos (`[servo]`); `"mujoco"`: both arms as rigid-body dynamics (MuJoCo) under torque-limited PD drives with gravity compensation (the master with inverse-dynamics feedforward of its plan); both loop engines',
     "plant.substeps": "mujoco: physics steps per control period",
     "plant.integrator": '`"implicitfast"`, `"Euler"`, `"implicit"` or `"RK4"` (MuJoCo\'s)',
     "plant.drive": '`"pd"`: PD + gravity compensation; `"computed_torque"`: M(q) times the servo law plus c + g, every physics step (each joint exactly the kinematic servo: a check)',

@@ -8,7 +8,11 @@ import pytest
 from dualarm import load_scenario, simulate
 from dualarm.report.figures import FIGURE_FILES, draw_figure
 from dualarm.report.figures_torques import FILE, fig11_torques, torque_runs
-from dualarm.report.timeseries import read_timeseries, timeseries_columns, write_timeseries
+from dualarm.report.timeseries import (
+    read_timeseries,
+    timeseries_columns,
+    write_timeseries,
+)
 
 
 @pytest.fixture(scope="module")

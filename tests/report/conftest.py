@@ -32,3 +32,46 @@ def short_run_dir(tmp_path_factory):
     out = root / "run"
     assert main(["run", str(toml), "--out", str(out), "--no-figures", "--report", "--quiet"]) == 0
     return out
+
+
+#: a sweep file's name, description and [set] scenario name carrying the same kind of strings
+EVIL_SWEEP_FILE = "sweep <img src=x onerror=alert(1)>.toml"
+EVIL_SWEEP = f"""scenario = "paper"
+description = '''<script>window.__pwned = 'sweep'</script> latency & alpha'''
+controllers = ["dmc", "pid"]
+runs = 2
+seed = 3
+[set]
+"timing.samples" = 300
+"run.transient_s" = 0.1
+"dmc.R" = 0.3
+name = '''{EVIL_DESCRIPTION}'''
+[grid]
+"sensor.latency_ms" = [0, 20]
+"dmc.alpha" = [0.0, 0.985]
+[random]
+"sensor.noise_std_mm" = {{ uniform = [0.01, 0.05] }}
+"""
+
+
+@pytest.fixture(scope="session")
+def evil_sweep_strings() -> tuple[str, str, str]:
+    """(file name, description, scenario name) of :func:`sweep_dir`'s sweep."""
+    return EVIL_SWEEP_FILE, "<script>window.__pwned = 'sweep'</script> latency & alpha", EVIL_DESCRIPTION
+
+
+@pytest.fixture(scope="session")
+def sweep_dir(tmp_path_factory):
+    """`dualarm sweep --report --strict` of 8 short paper runs (2 x 2 grid, 2 runs a cell, DMC and PID) into a directory.
+
+    The DMC without reference softening (dmc.alpha = 0) at R = 0.3 fails part-way in every run of its cells: 4
+    failed rows, so --strict exits 4 after writing everything.
+    """
+    from dualarm.cli import main
+
+    root = tmp_path_factory.mktemp("sweep-report")
+    f = root / EVIL_SWEEP_FILE
+    f.write_text(EVIL_SWEEP, encoding="utf-8")
+    out = root / "out"
+    assert main(["sweep", str(f), "--out", str(out), "--workers", "0", "--report", "--strict", "--quiet"]) == 4
+    return out

@@ -124,3 +124,37 @@ def test_hostile_strings_stay_text(browser, short_run_dir, evil_strings):
     assert page.title().startswith(name)
     assert page.evaluate("document.querySelectorAll('header img, header script').length") == 0
     assert problems == []
+
+
+def test_sweep_report_draws_its_plots_and_links_failures(browser, sweep_dir, evil_sweep_strings, tmp_path):
+    page, problems = _open(browser, sweep_dir / "report.html")
+    name, desc, scenario_name = evil_sweep_strings
+    assert page.evaluate("window.__pwned === undefined")
+    assert page.text_content("header h1").endswith(name) and page.text_content("header .desc") == desc
+    assert scenario_name in page.text_content("main")  # the [set] name, shown as text
+    # two curves and a heatmap, each drawn: plotly's SVG with its traces, the heatmap's three panels as images
+    assert page.evaluate("dualarmSweep.plots") == 3
+    n_lines = page.evaluate("['fig-0', 'fig-1'].map(id => document.querySelectorAll('#' + id + ' .scatterlayer .trace').length)")
+    assert n_lines == [9, 9]  # per controller and no tracking: band low, band high, median
+    assert page.evaluate("document.querySelectorAll('#fig-2 .hm image').length") == 3
+    assert page.evaluate("document.querySelectorAll('#fig-2 .hm image')[0].getAttribute('href').startsWith('data:image/png')")
+    # a cell's failure count jumps to the first failed run's message
+    page.click("#cell-0-0 a")
+    assert page.evaluate("location.hash") == "#fail-0-0"
+    assert "no IK solution" in page.text_content("#fail-0-0")
+    assert page.evaluate("(() => { const r = document.getElementById('fail-0-0').getBoundingClientRect(); "
+                         "return r.top >= 0 && r.bottom <= innerHeight; })()")
+    page.evaluate("window.scrollTo(0, 0)")
+    shot = tmp_path / "sweep.png"
+    page.screenshot(path=str(shot))
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
+    assert img.shape[:2] == (900, 1400) and img.std() > 25
+    box = page.eval_on_selector("#fig-0", "d => { const r = d.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; }")
+    x, y, w, h = (int(v) for v in box)
+    fig = img[y: y + h, x: x + w]
+    blue = (fig[..., 2] > 150) & (fig[..., 0] < 80) & (fig[..., 1] > 90) & (fig[..., 1] < 150)  # DMC's line (#1f77b4)
+    orange = (fig[..., 0] > 220) & (fig[..., 1] > 100) & (fig[..., 1] < 150) & (fig[..., 2] < 60)  # PID's (#ff7f0e)
+    assert blue.sum() > 100 and orange.sum() > 100
+    assert problems == []

@@ -33,6 +33,18 @@ def mini_text():
     return MINI
 
 
+@pytest.fixture(scope="session")
+def mini_serial(tmp_path_factory):
+    """(sweep file, table, directory) of MINI run serially in this process, with its figures: the reference table
+    that the pool, the Dask cluster and a resumed sweep must give (computed once per test process)."""
+    from dualarm import sweep
+
+    d = tmp_path_factory.mktemp("serial")
+    f = d / "mini.toml"
+    f.write_text(MINI, encoding="utf-8")
+    return f, sweep(f, d / "out", workers=0), d / "out"
+
+
 def _timing_free(table):
     # the columns measured by the wall clock differ from run to run on any machine
     keep = [c for c in table.column_names if not c.startswith("step_time_us.") and c != "warnings"]

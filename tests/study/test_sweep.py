@@ -17,11 +17,8 @@ from dualarm.study.store import ROWS
 
 
 @pytest.fixture(scope="module")
-def serial(tmp_path_factory, mini_text):
-    d = tmp_path_factory.mktemp("serial")
-    f = d / "mini.toml"
-    f.write_text(mini_text, encoding="utf-8")
-    return f, sweep(f, d / "out", workers=0), d / "out"
+def serial(mini_serial):
+    return mini_serial
 
 
 def test_table_columns_rows_and_files(serial):
@@ -136,8 +133,24 @@ def test_cli_runs_a_pure_monte_carlo_with_its_histogram(tmp_path, capsys):
     rc = main(["sweep", str(f), "--out", str(tmp_path / "mc"), "--workers", "0", "--max-runs", "4", "--quiet"])
     out = capsys.readouterr().out
     assert rc == 0 and "4 of 6 runs" in out and "rerun the same command" in out
-    rc = main(["sweep", str(f), "--out", str(tmp_path / "mc"), "--workers", "0", "--quiet"])
-    assert rc == 0 and "6 of 6 runs" in capsys.readouterr().out
+    rc = main(["sweep", str(f), "--out", str(tmp_path / "mc"), "--workers", "0", "--quiet", "--strict"])
+    out, err = capsys.readouterr()
+    assert "6 of 6 runs" in out
     assert (tmp_path / "mc" / "sweep_histogram.png").is_file()
     t = pq.read_table(tmp_path / "mc" / "runs.parquet")
     assert t.num_rows == 6 and set(t["status"].to_pylist()) == {"ok"}
+    # --strict: exit 4 exactly when a row warned (none failed here; the real-time warning depends on the machine)
+    warned = [w for w in t["warnings"].to_pylist() if w]
+    assert rc == (4 if warned else 0) and ("--strict" in err) == bool(warned)
+
+
+def test_strict_exits_4_when_a_run_failed_after_writing_everything(serial, tmp_path, capsys):
+    f, _, _ = serial  # its DMC fails in 4 runs (see test_table_columns_rows_and_files)
+    out = tmp_path / "strict"
+    rc = main(["sweep", str(f), "--out", str(out), "--workers", "0", "--quiet", "--strict", "--no-figures", "--max-runs", "2"])
+    err = capsys.readouterr().err
+    assert rc == 4 and err.splitlines()[-1].startswith("dualarm: error: 2 run(s) failed") and "--strict" in err
+    assert pq.read_table(out / "runs.parquet").num_rows == 4 and (out / "summary.json").is_file()
+    # without --strict the same failures are rows, and the exit is 0 (the next two runs: 2 and 3, both fine)
+    rc = main(["sweep", str(f), "--out", str(out), "--workers", "0", "--quiet", "--no-figures", "--max-runs", "2"])
+    assert rc == 0 and pq.read_table(out / "runs.parquet").num_rows == 8

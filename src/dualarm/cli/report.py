@@ -15,7 +15,8 @@ def add_parser(sub) -> None:
             "the paper's claims, a 3D animation of both arms with linked time plots, and the warnings and events. "
             "The arms are rebuilt from scenario.json and moved by the recorded joint angles: nothing is simulated "
             "again. --video also writes DIR/arms.mp4 (1280x720, H.264). Exit codes: 0 done; 2 DIR is not a "
-            "dualarm result directory or its files cannot be read."
+            "dualarm result directory or its files cannot be read. A sweep directory's report holds the "
+            "sweep's figures as interactive plots, the table of cells and every failed run's message."
         ),
     )
     r.add_argument("dir", type=Path, metavar="DIR", help="a result directory written by dualarm run (or sweep)")

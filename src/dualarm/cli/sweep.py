@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dualarm.cli._common import err, warn
+from dualarm.cli._common import EXIT_WARNINGS, err, warn
 
 SWEEP_FILES = (
     "runs.parquet / runs.csv  one row per run and controller: run, seed, controller, every varied value, "
@@ -15,6 +15,8 @@ SWEEP_FILES = (
     "manifest.json      the sweep's fingerprint (a changed sweep file into an old directory is refused)",
     "sweep_*.png        the metric against each grid axis (p5-p95 band), a heatmap of two axes, "
     "a histogram of a Monte-Carlo; each with the no-tracking line",
+    "report.html        with --report: the figures as interactive plots, the table of cells and every failed "
+    "run's message, one offline file (also: dualarm report DIR)",
 )
 
 
@@ -34,6 +36,7 @@ def add_parser(sub) -> None:
             "unpickled (JSON, CSV and Parquet only).\n\n"
             "exit codes: 0 done (failed runs are rows, counted in the last line); 2 bad input or an --out that "
             "may not be written; 3 runs were lost to a dead worker (the finished ones are kept: rerun to finish); "
+            "4 --strict and a run failed or warned (after writing every result); "
             "130 interrupted (the finished runs are kept: rerun to finish)"
         ),
     )
@@ -46,6 +49,9 @@ def add_parser(sub) -> None:
     r.add_argument("--tls-key", metavar="FILE", help="this client's private key for a tls:// scheduler")
     r.add_argument("--max-runs", type=int, metavar="N", help="run at most N of the missing runs (rerun for the rest)")
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    r.add_argument("--report", action="store_true", help="also write DIR/report.html (interactive, offline; see dualarm report)")
+    r.add_argument("--strict", action="store_true",
+                   help="exit 4 when any run failed or warned (after writing every result, like run --strict)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -64,9 +70,10 @@ def run(args) -> int:
         tls_ca_file=args.tls_ca_file, tls_cert=args.tls_cert, tls_key=args.tls_key,
         figures=not args.no_figures, progress=not args.quiet and sys.stderr.isatty(), command=args.command_line,
     )
-    d = table.select(["run", "status"]).to_pydict() if table.num_rows else {"run": [], "status": []}
+    d = table.select(["run", "status", "warnings"]).to_pydict() if table.num_rows else {"run": [], "status": [], "warnings": []}
     runs = len(set(d["run"]))
     failed = sorted({r for r, s in zip(d["run"], d["status"]) if s != "ok"})
+    warned = sorted({r for r, w in zip(d["run"], d["warnings"]) if w})
     from dualarm.study.spec import load_sweep
 
     total = load_sweep(args.file).n_runs
@@ -75,6 +82,13 @@ def run(args) -> int:
     print(f"{runs} of {total} runs in {args.out} (runs.parquet, runs.csv, summary.json)")
     if runs < total:
         print(f"rerun the same command to run the remaining {total - runs}")
+    if args.report:
+        from dualarm.report.html import write_report
+
+        print(f"report written to {write_report(args.out)}")
+    if args.strict and (failed or warned):
+        return err(f"{len(failed)} run(s) failed and {len(warned)} warned, and --strict (first: run {min(failed + warned)})",
+                   EXIT_WARNINGS)
     return 0
 
 

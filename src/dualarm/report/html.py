@@ -1,7 +1,7 @@
 """The interactive HTML report of a run (and of a sweep): one self-contained file, offline, no server.
 
-``write_report(DIR)`` writes ``DIR/report.html`` for a run directory (a
-sweep directory is refused with one line, for now).  The page carries
+``write_report(DIR)`` writes ``DIR/report.html`` for a run directory, or for a
+sweep directory (:mod:`dualarm.report.html_sweep`).  The page carries
 plotly's JavaScript inline (the partial bundle that holds what the page
 draws: ``gl3d`` for a run's 3D cell and time plots, ``cartesian`` for a
 sweep's heatmaps and histograms; about a third of the full bundle each), its
@@ -272,9 +272,11 @@ def write_report(path, *, check_marker: bool = True) -> Path:
     if check_marker and not (p / MARKER).is_file():
         raise ConfigError(f"{path}: not a dualarm result directory (no {MARKER})", "DIR", prefix=False)
     if is_sweep_dir(p):
-        raise ConfigError(f"{path}: a sweep directory; its HTML report is not written yet (reports of runs only)",
-                          "DIR", prefix=False)
-    text = run_report_html(p)
+        from dualarm.report.html_sweep import sweep_report_html
+
+        text = sweep_report_html(p)
+    else:
+        text = run_report_html(p)
     return write_text_atomic(p / REPORT_FILE, text)
 
 

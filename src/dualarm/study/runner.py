@@ -73,6 +73,7 @@ def sweep(
         "written_by": "dualarm sweep",
         "sweep_file": str(Path(spec.source).resolve()) if os.path.exists(spec.source) else spec.source,
         "scenario": spec.scenario_ref,
+        "description": spec.description,
         "controllers": spec.controllers,
         "total_runs": n,
         "runs_per_cell": spec.runs,

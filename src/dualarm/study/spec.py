@@ -156,6 +156,7 @@ class SweepSpec:
         cell = self.cells[self.cell_of(run)]
         over = {k: v for k, v in cell.items() if k not in STUDY_KEYS}
         study = {k: v for k, v in cell.items() if k in STUDY_KEYS}
+        grid_over = dict(over)
         rng = draw_rng(self.seed, run)
         nominal_sc = None
         for key, dist in self.random.items():
@@ -165,7 +166,7 @@ class SweepSpec:
                 nominal = over.get(key)
                 if nominal is None and dist.kind == "normal_std":
                     if nominal_sc is None:
-                        nominal_sc = self.base.with_overrides(over, self.source).model_dump()
+                        nominal_sc = self._nominal(self.cell_of(run), grid_over)
                     try:
                         nominal = get_dotted(nominal_sc, key)
                     except KeyError:
@@ -180,6 +181,14 @@ class SweepSpec:
             (study if key in STUDY_KEYS else over)[key] = value
         over["seed"] = run_seed(self.seed, run)
         return over, study
+
+    def _nominal(self, cell: int, over: dict) -> dict:
+        """The scenario of grid cell ``cell`` (``over``: its grid values) as a dict: the nominal values that
+        ``normal_std`` perturbs, built once per cell (not once per run)."""
+        cache = self.__dict__.setdefault("_nominal_dumps", {})
+        if cell not in cache:
+            cache[cell] = self.base.with_overrides(over, self.source).model_dump()
+        return cache[cell]
 
     def scenario(self, run: int):
         over, _ = self.run_values(run)

@@ -63,6 +63,7 @@ def summarise(table, spec, total_runs: int) -> dict:
     return {
         "sweep": spec.source,
         "scenario": spec.scenario_ref,
+        "description": getattr(spec, "description", ""),
         "controllers": spec.controllers,
         "grid": spec.grid,
         "random": {k: v.as_json() for k, v in spec.random.items()},

@@ -75,3 +75,33 @@ def sweep_dir(tmp_path_factory):
     out = root / "out"
     assert main(["sweep", str(f), "--out", str(out), "--workers", "0", "--report", "--strict", "--quiet"]) == 4
     return out
+
+
+FAULTS = """extends = "paper"
+name = "paper-faults"
+[timing]
+samples = 400
+[supervisor]
+max_data_age_ms = 60.0
+[[faults]]
+kind = "blackout"
+start_s = 0.12
+duration_s = 0.1
+[[faults]]
+kind = "master_jump"
+start_s = 0.3
+offset_mm = [0.0, 0.0, 0.5]
+"""
+
+
+@pytest.fixture(scope="session")
+def faults_run_dir(tmp_path_factory):
+    """A 0.4 s paper run (DMC, PID) with a 100 ms laser blackout (hold, then a protective stop after 60 ms without data,
+    resumed once data is back) and a 0.5 mm slip at 0.3 s; its report."""
+    root = tmp_path_factory.mktemp("faults-report")
+    (root / "faults.toml").write_text(FAULTS, encoding="utf-8")
+    out = root / "run"
+    from dualarm.cli import main
+
+    assert main(["run", str(root / "faults.toml"), "--out", str(out), "--no-figures", "--report", "--quiet"]) == 0
+    return out

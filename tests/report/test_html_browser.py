@@ -72,9 +72,14 @@ def test_report_plays_scrubs_and_draws(browser, short_run_dir, tmp_path):
     assert page.evaluate("dualarmReport.time()") == 0.0
     xyz0 = _slave_xyz(page)
 
-    # play: the animation's time and the slave arm's coordinates advance, the cursor follows
+    # play: the animation's time and the slave arm's coordinates advance, the cursor follows.  At 1/100 of real
+    # time (an option added here): 40 s of playback, so that on a loaded machine the pause's click cannot arrive
+    # after the animation has ended (a click then would start it again from 0)
+    page.evaluate("(() => { const s = document.getElementById('speed'); const o = document.createElement('option'); "
+                  "o.value = '0.01'; o.textContent = '0.01x'; s.appendChild(o); s.value = '0.01'; "
+                  "s.dispatchEvent(new Event('change')); })()")
     page.click("#play")
-    _wait_until(page, "dualarmReport.frame() >= 3")
+    _wait_until(page, "dualarmReport.frame() >= 2", timeout_s=30.0)
     page.click("#play")  # pause
     t1, k1 = page.evaluate("dualarmReport.time()"), page.evaluate("dualarmReport.frame()")
     assert t1 > 0 and not page.evaluate("dualarmReport.playing()")
@@ -157,4 +162,29 @@ def test_sweep_report_draws_its_plots_and_links_failures(browser, sweep_dir, evi
     blue = (fig[..., 2] > 150) & (fig[..., 0] < 80) & (fig[..., 1] > 90) & (fig[..., 1] < 150)  # DMC's line (#1f77b4)
     orange = (fig[..., 0] > 220) & (fig[..., 1] > 100) & (fig[..., 1] < 150) & (fig[..., 2] < 60)  # PID's (#ff7f0e)
     assert blue.sum() > 100 and orange.sum() > 100
+    assert problems == []
+
+
+def test_faults_timeline_is_drawn_and_follows_the_slider(browser, faults_run_dir, tmp_path):
+    page, problems = _open(browser, faults_run_dir / "report.html")
+    # the timeline: fault windows and each run's hold and stop windows as filled shapes
+    assert page.evaluate("document.querySelectorAll('#plot-faults .scatterlayer .trace').length") == 7
+    assert page.evaluate("document.querySelectorAll('#plot-faults .scatterlayer path.js-fill').length") >= 6
+    n = page.evaluate("dualarmReport.frames")
+    page.eval_on_selector("#slider", "(s, v) => { s.value = v; s.dispatchEvent(new Event('input')); }", str(n // 2))
+    mid = page.evaluate("dualarmReport.frameTime()")
+    assert _cursors(page) == pytest.approx([mid] * 5)  # the timeline's cursor too
+    page.eval_on_selector("#plot-faults", "d => d.scrollIntoView({block: 'center'})")
+    shot = tmp_path / "faults.png"
+    page.screenshot(path=str(shot))
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
+    box = page.eval_on_selector("#plot-faults", "d => { const r = d.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; }")
+    x, y, w, h = (int(v) for v in box)
+    tl = img[y: y + h, x: x + w]
+    amber = (tl[..., 0] > 230) & (tl[..., 1] > 190) & (tl[..., 1] < 225) & (tl[..., 2] < 150)  # hold (#f5c242 at 0.55)
+    red = (tl[..., 0] > 220) & (tl[..., 1] < 150) & (tl[..., 2] < 150)  # protective stop (#e05050)
+    blue = (tl[..., 2] > 180) & (tl[..., 0] < 160) & (tl[..., 1] < 180)  # fault windows (#4060c0)
+    assert amber.sum() > 50 and red.sum() > 50 and blue.sum() > 50
     assert problems == []

@@ -146,13 +146,22 @@ def time_plots(run: RunDir) -> tuple[dict, list[dict], str]:
                  "(zoomed to it: double-click for the whole error)" % (unit_m * 1e3, PAPER_BAND_UNITS))
         rows = ["x error", "y error", "z error"]
     if traces:
+        from dualarm.report.html_faults import error_plot_shapes
+
         lay = _layout(title, rows, 330 if len(rows) == 1 else 430)
-        lay["shapes"] += shapes
+        lay["shapes"] += shapes + error_plot_shapes(run)
         if not run.is_seam:  # zoom into the band after the transient: the steps' error would hide it
             lay["yaxis"]["range"] = [-2.5 * PAPER_BAND_UNITS, 2.5 * PAPER_BAND_UNITS]
             for i in (2, 3):
                 lay[f"yaxis{i}"]["range"] = [-2.5 * PAPER_BAND_UNITS, 2.5 * PAPER_BAND_UNITS]
         plots.append({"id": "plot-error", "data": traces, "layout": lay})
+
+    # ---- faults and the supervisor's states, where the run has them
+    from dualarm.report.html_faults import supervisor_plot
+
+    sup = supervisor_plot(run, s.data, _layout)
+    if sup is not None:
+        plots.append(sup)
 
     # ---- orientation error (deg)
     traces = []

@@ -233,7 +233,7 @@ def reason_text(r: int, why: tuple | None = None) -> str:
     j, v = why
     detail = {
         R_IK: lambda: f"residual {v:.1e}",
-        R_SINGULAR: lambda: f"manipulability {v:.2e}",
+        R_SINGULAR: lambda: f"manipulability {v:.4g}",
         R_JOINT_LIMIT: lambda: f"joint {j + 1} at {math.degrees(v):.2f} deg",
         R_SPEED: lambda: f"joint {j + 1} {v * 1e3:.0f} ms away at its speed limit",
     }[r]()

@@ -32,6 +32,7 @@ CHECKED_IN = {
     "paper-sensor": "test_paper.py",
     "paper-limited": "test_limits_orientation.py",
     "paper-orientation": "test_limits_orientation.py",
+    "paper-constrained": "test_paper_constrained.py",
     "seam-line": "test_golden_presets.py",
     "seam-circle": "test_golden_presets.py",
     "seam-line-faults": "test_faults_preset.py",

@@ -255,7 +255,7 @@ def test_a_controller_that_does_not_fit_the_scenario_fails_alike():
 def test_fused_engine_refuses_qdmc_before_any_work(monkeypatch):
     from dualarm.sim import closed_loop
 
-    monkeypatch.setattr(closed_loop, "build_cell", lambda sc: pytest.fail("work was done before the refusal"))
+    monkeypatch.setattr(closed_loop, "cell_for", lambda sc: pytest.fail("work was done before the refusal"))
     class Hold:  # a user's controller: the fused loop cannot run it
         def reset(self, y0, u0):
             self.u = u0

@@ -8,6 +8,7 @@ import pytest
 from dualarm import load_scenario, simulate
 from dualarm.coordination.frames import transform
 from dualarm.report.metrics import without_timing
+from dualarm.sim.cell_cache import uncached
 from dualarm.study.worker import CellCache, calibration_offset, cell_for, cell_key, run_task, simulate_cached
 
 SHORT = {"timing.samples": 300, "run.transient_s": 0.1}
@@ -28,7 +29,8 @@ def test_cached_runs_equal_simulate_bit_for_bit_and_build_once(paper):
     ]
     for over in variations:
         sc = paper.with_overrides(over)
-        ref = simulate(sc)
+        with uncached():  # the reference builds its own cell
+            ref = simulate(sc)
         got = simulate_cached(sc, list(sc.run.controllers), cache=cache)
         assert without_timing(got.metrics) == without_timing(ref.metrics), over
     assert (cache.builds, cache.hits) == (1, len(variations) - 1)

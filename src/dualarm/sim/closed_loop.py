@@ -25,7 +25,6 @@ stepwise) and turns the recorded arrays into a
 
 from __future__ import annotations
 
-import math
 import threading
 from contextlib import contextmanager
 
@@ -41,13 +40,13 @@ from dualarm.coordination.supervisor import F_FROZEN, F_GATED, F_REACQUIRED, S_F
 from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
 from dualarm.sim import loop
 from dualarm.sim._qdmc_fused import joint_move_matrix_into
-from dualarm.sim.cell import Cell, build_cell
+from dualarm.sim.cell import Cell, build_cell  # noqa: F401 - build_cell importable from here as before
+from dualarm.sim.cell_cache import CACHE, cell_for
 from dualarm.sim.controllers import (  # noqa: F401 - the controllers, importable from here as before
     _ALIASES, ENGINES, _check_engine, _engine, _entries, _tuned, controller_outputs, fusable, joint_move_matrix, make_controller,
     qdmc_limits,
 )
 from dualarm.sim.faults import faulted_cell, laser_fault_arrays, plan_transient_rate, supervisor_events
-from dualarm.sim.identify import identify_step_response
 from dualarm.sim.result import ControllerRun, SimResult
 from dualarm.task.scenario import parse_controller
 
@@ -322,19 +321,12 @@ def _simulate(scenario, controllers, engine) -> SimResult:
                or (obj is not None and not fusable(obj))]
         if bad:
             raise ConfigError(f"the fused loop runs DMC, QDMC (compiled) and PID, not {', '.join(bad)}; use engine 'auto' or 'stepwise'", "engine")
-    cell = build_cell(scenario)
+    # the cell and its identified models, built once per set of cell-defining parameters (sim.cell_cache)
+    cell, cached_models = cell_for(scenario)
     d = scenario.dmc
     models: dict[str, np.ndarray] = {}
     for o in sorted({outputs for _, _, outputs in entries}):
-        models[o] = identify_step_response(
-            cell.slave_plant(),
-            cell.q_slave_home,
-            d.model_length,
-            d.identification_step_mm * 1e-3,
-            cell.T_w_task[:3, :3],
-            outputs=o,
-            step_rad=math.radians(d.identification_step_deg),
-        )
+        models[o] = CACHE.model(cell, cached_models, o).copy()  # a copy: the result's own, the cache's stays as it was
     runs = {}
     for nm, obj, outputs in entries:
         a = models[outputs]

@@ -6,10 +6,11 @@ compiled objects and does not pickle, and nothing here depends on which
 process runs it.
 
 Each worker process keeps what does not change between runs
-(:class:`CellCache`): the built cell (arms, frames, plans, reach check) and
-the identified step responses, keyed on the cell-defining parameters
-(:func:`cell_key`); the PID tuning is remembered per identified model by the
-closed loop itself.  A run whose sensor, controller weights or seed differ
+(:class:`~dualarm.sim.cell_cache.CellCache`, the process's cache that
+:func:`dualarm.simulate` uses too): the built cell (arms, frames, plans,
+reach check) and the identified step responses, keyed on the cell-defining
+parameters (:func:`~dualarm.sim.cell_cache.cell_key`); the PID tuning is
+remembered per identified model by the closed loop itself.  A run whose sensor, controller weights or seed differ
 reuses the cell with its own sensor settings (:func:`cell_for`), which gives
 the same numbers as :func:`dualarm.simulate` (tested bit for bit).
 """
@@ -17,80 +18,14 @@ the same numbers as :func:`dualarm.simulate` (tested bit for bit).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-from collections import OrderedDict
 
 import numpy as np
 
 from dualarm.errors import DualArmError
-
-#: scenario sections that never reach the built cell (the sensor's settings are set per run)
-_NOT_IN_CELL = ("name", "description", "sensor", "pid", "run", "outputs")
-#: of [dmc], what the cell and the identification depend on
-_DMC_IN_CELL = ("P", "model_length", "identification_step_mm", "identification_step_deg")
-
-
-def _dump(sc) -> dict:
-    return sc.model_dump(mode="json")
-
-
-def geometry_key(sc) -> str:
-    """What decides reach: arms, frames, path, timing, limits, the horizon (no disturbance, no seed)."""
-    d = _dump(sc)
-    for k in _NOT_IN_CELL + ("seed", "disturbance"):
-        d.pop(k, None)
-    d["dmc"] = {k: d["dmc"][k] for k in _DMC_IN_CELL}
-    return json.dumps(d, sort_keys=True)
-
-
-def cell_key(sc) -> str:
-    """The cell-defining parameters: the geometry, the disturbance, and the seed if the drift uses it."""
-    d = json.loads(geometry_key(sc))
-    d["disturbance"] = _dump(sc)["disturbance"]
-    if sc.disturbance.drift_std_mm > 0:
-        d["seed"] = sc.seed
-    return json.dumps(d, sort_keys=True)
-
-
-class CellCache:
-    """Built cells and identified models per :func:`cell_key` (least recently used dropped beyond ``size``)."""
-
-    def __init__(self, size: int = 8):
-        self.size = size
-        self._cells: OrderedDict[str, tuple] = OrderedDict()
-        self.builds = 0
-        self.hits = 0
-
-    def get(self, sc):
-        """(cell built for a scenario with the same key, {outputs: step response}) ."""
-        from dualarm.sim.cell import build_cell
-
-        key = cell_key(sc)
-        if key in self._cells:
-            self._cells.move_to_end(key)
-            self.hits += 1
-            return self._cells[key]
-        entry = (build_cell(sc), {})
-        self.builds += 1
-        self._cells[key] = entry
-        while len(self._cells) > self.size:
-            self._cells.popitem(last=False)
-        return entry
-
-    def model(self, cell, models: dict, outputs: str) -> np.ndarray:
-        from dualarm.sim.identify import identify_step_response
-
-        if outputs not in models:
-            d = cell.scenario.dmc
-            models[outputs] = identify_step_response(
-                cell.slave_plant(), cell.q_slave_home, d.model_length, d.identification_step_mm * 1e-3,
-                cell.T_w_task[:3, :3], outputs=outputs, step_rad=math.radians(d.identification_step_deg),
-            )
-        return models[outputs]
-
-
-_CACHE = CellCache()
+from dualarm.sim.cell_cache import CACHE as _CACHE  # the cache's names, importable from here as before
+from dualarm.sim.cell_cache import CellCache, cell_key, geometry_key
+from dualarm.sim.cell_cache import cell_for as _cached_cell
 
 
 def calibration_offset(cell, xyz_mm, rpy_deg) -> np.ndarray:
@@ -117,11 +52,7 @@ def calibration_offset(cell, xyz_mm, rpy_deg) -> np.ndarray:
 
 def cell_for(sc, cache: CellCache | None = None, calibration_error: dict | None = None):
     """The cell of scenario ``sc`` from the cache, with ``sc``'s own sensor and scenario; and its models dict."""
-    from dualarm.sim.cell import sensor_config
-
-    cache = _CACHE if cache is None else cache
-    base, models = cache.get(sc)
-    cell = dataclasses.replace(base, scenario=sc, sensor=sensor_config(sc))
+    cell, models = _cached_cell(sc, cache)
     if calibration_error:
         xyz = calibration_error.get("calibration_error.xyz_mm", [0.0, 0.0, 0.0])
         rpy = calibration_error.get("calibration_error.rpy_deg", [0.0, 0.0, 0.0])

@@ -52,13 +52,19 @@ def close_loop(ctrl, n: int, r: np.ndarray) -> dict:
     }
 
 
+#: the control period of every entry (s): a step longer than this misses its deadline
+PERIOD_S = 1e-3
+
+
 def stats(times: np.ndarray) -> dict:
+    """Step-time statistics of ``times`` (us), with the deadline monitor: the fraction of steps longer than the period."""
     return {
         "median_us": float(np.median(times)),
         "p99_us": float(np.percentile(times, 99)),
         "max_us": float(times.max()),
         "max_after_first_us": float(times[1:].max()) if times.size > 1 else float("nan"),
         "worst_sample": int(np.argmax(times)),
+        "over_period_fraction": float(np.mean(times > PERIOD_S * 1e6)),
     }
 
 

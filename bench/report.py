@@ -10,15 +10,47 @@ from problem import DU_MAX, N_MODEL, OSQP_TOL, Q_W, R_W, U_MAX, U_MIN, UNCON_TOL
 
 def table(rows) -> list[str]:
     head = (f"{'entry':34s} {'problem':7s} {'samples':>7s} {'median us':>11s} {'p99 us':>11s} {'max us':>11s} {'max k>0':>11s} "
-            f"{'loop s':>7s} {'x ours':>9s} {'RMS err':>8s} {'fails':>5s}")
+            f"{'> 1 ms':>7s} {'loop s':>7s} {'x ours':>9s} {'RMS err':>8s} {'fails':>5s}")
     out = [head, "-" * len(head)]
     for r in rows:
         x = f"{r['x_ours']:9.2f}" if r["x_ours"] is not None else "        -"
         prob = "constr" if r["constrained"] else "uncon"
         out.append(f"{r['label']:34s} {prob:7s} {r['samples']:7d} {r['median_us']:11.1f} {r['p99_us']:11.1f} {r['max_us']:11.1f} "
-                   f"{r['max_after_first_us']:11.1f} {r['closed_loop_s']:7.2f} {x} {r['rms']:8.5f} {r['solver_failures']:5d}")
+                   f"{r['max_after_first_us']:11.1f} {_pct(r['over_period_fraction']):>7s} {r['closed_loop_s']:7.2f} {x} {r['rms']:8.5f} "
+                   f"{r['solver_failures']:5d}")
     out.append("x ours: median over ours' median (DMC.step for unconstrained rows, QDMC.step for constrained rows); "
-               "max k>0: worst sample but the first; fails: solves not reported optimal (ours: fallbacks).")
+               "max k>0: worst sample but the first; > 1 ms: steps longer than the 1 ms control period (the deadline monitor); "
+               "fails: solves not reported optimal (ours: fallbacks).")
+    return out
+
+
+def _pct(f) -> str:
+    return "-" if f is None else f"{100 * f:.2f} %"
+
+
+def limits_lines(lim, presets) -> list[str]:
+    """The joint-speed-limited QDMC entries (paper-orientation, fused loop) and the two constrained presets end to end."""
+    out = []
+    if lim:
+        head = (f"{'entry (paper-orientation, fused)':34s} {'samples':>7s} {'median us':>10s} {'p99 us':>9s} {'max us':>9s} {'max k>0':>9s} "
+                f"{'> 1 ms':>7s} {'QP it med/p99/max k>0':>22s} {'loop':>10s} {'vs daqp':>9s}")
+        out += [head, "-" * len(head)]
+        for name, e in lim.items():
+            it = e["qp_iterations"]
+            its = f"{it['median']:.0f} / {it['p99']:.0f} / {it['max_after_first']}"
+            vd = e.get("vs_daqp", {}).get("max_abs_diff_moves")
+            out.append(f"{name + ' + joint speeds':34s} {e['samples']:7d} {e['median_us']:10.1f} {e['p99_us']:9.1f} {e['max_us']:9.1f} "
+                       f"{e['max_after_first_us']:9.1f} {_pct(e['over_period_fraction']):>7s} {its:>22s} "
+                       f"{e['loop_realtime']:8.1f}x {'-' if vd is None else f'{vd:.1e}':>9s}")
+        out.append("Pooled over the repeats (each a fresh controller); max k>0: worst sample but each run's first (its cold working set); "
+                   "QP it: iterations a sample (last run); loop: simulated s per wall s of the fused run; vs daqp: largest |planned move "
+                   "- daqp's| over every sample of a closed loop, daqp replaying the same QPs (m, bound 1e-8).")
+    for preset, p in (presets or {}).items():
+        per = ", ".join(f"{n} median {c['step_median_us']:.1f} us (p99 {c['step_p99_us']:.1f}, > 1 ms {_pct(c['over_period_fraction'])}, "
+                        f"speed / joint-speed violations {c['speed_violations']} / {c['joint_speed_violations']})"
+                        for n, c in p["per_controller"].items())
+        out.append(f"{preset}: simulate() end to end, fused ({' + '.join(p['controllers'])}): {1e3 * p['simulate_wall_s']:.0f} ms = "
+                   f"{p['simulate_realtime']:.1f}x real time; {per}")
     return out
 
 
@@ -72,13 +104,13 @@ def versions() -> dict:
     return v
 
 
-def results_md(meta, lines, eq_lines, paper, missing, rows, eq) -> str:
+def results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines=None) -> str:
 
     md = [
         "# Benchmark: our DMC / QDMC against the usual tools",
         "",
         f"Written by `make bench` (`bench/run.py`), one process run, Python {meta['python']} on {meta['machine']}. "
-        "All figures below come from that one run.",
+        "All figures below come from that one run. " + load_line(meta),
         "",
         "## The problem (identical for every entry)",
         "",
@@ -94,15 +126,22 @@ def results_md(meta, lines, eq_lines, paper, missing, rows, eq) -> str:
         "",
         "## Results",
         "",
-        "| entry | problem | samples | median (us) | p99 (us) | max (us) | max k>0 (us) | loop (s) | set-up (s) | x ours | RMS error | fails |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| entry | problem | samples | median (us) | p99 (us) | max (us) | max k>0 (us) | > 1 ms | loop (s) | set-up (s) | x ours | RMS error | fails |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
         x = f"{r['x_ours']:.2f}" if r["x_ours"] is not None else "-"
         md.append(f"| {r['label']} | {'constrained' if r['constrained'] else 'unconstrained'} | {r['samples']} | {r['median_us']:.1f} | "
-                  f"{r['p99_us']:.1f} | {r['max_us']:.1f} | {r['max_after_first_us']:.1f} | {r['closed_loop_s']:.2f} | {r['setup_s']:.2f} | {x} | "
-                  f"{r['rms']:.5f} | {r['solver_failures']} |")
-    md += ["", "RMS error: of y(k) - r(k) over the samples run, all three axes (the y and z steps of 0.8 dominate it).", ""]
+                  f"{r['p99_us']:.1f} | {r['max_us']:.1f} | {r['max_after_first_us']:.1f} | {_pct(r['over_period_fraction'])} | "
+                  f"{r['closed_loop_s']:.2f} | {r['setup_s']:.2f} | {x} | {r['rms']:.5f} | {r['solver_failures']} |")
+    md += ["", "RMS error: of y(k) - r(k) over the samples run, all three axes (the y and z steps of 0.8 dominate it). "
+           "> 1 ms: the deadline monitor, the fraction of steps longer than the 1 ms control period.", ""]
+    if lim_lines:
+        md += ["## QDMC with the slave's joint-speed limits (paper-orientation, fused loop)", "",
+               "The 6D pose QDMC (300 moves; rows: 300 move limits and 300 joint-speed rows |J(q)^-1 B du(k+i)| <= 0.9 x 3 rad/s x 1 ms "
+               "over the whole horizon, G rebuilt from the slave's Jacobian every sample) and the position QDMC (150 moves) in the "
+               "fused loop of `paper-orientation`; step time: the loop's own clock around the controller step (Jacobian, G and the QP "
+               "sample). Answers checked against daqp on the same QPs.", "", "```", *lim_lines, "```", ""]
     md += ["## Equivalence check", "", "```", *eq_lines, "```", ""]
     md += [
         "Unconstrained: every formulation solved once at the same state (rest at sample 0, and a mid-run state of our DMC's closed loop). "
@@ -117,6 +156,14 @@ def results_md(meta, lines, eq_lines, paper, missing, rows, eq) -> str:
     md += notes(meta, rows, eq, missing, paper)
     md += ["", "## Versions", "", ", ".join(f"{k} {v}" for k, v in meta["versions"].items() if v), ""]
     return "\n".join(md)
+
+
+def load_line(meta) -> str:
+    la = meta.get("load_average")
+    if not la:
+        return ""
+    return (f"The machine's load average (1 min) was {la['start'][0]:.1f} at the start and {la['end'][0]:.1f} at the end "
+            f"({meta.get('cpus', '?')} cores; other users' processes included): timings are the machine's at that load.")
 
 
 def notes(meta, rows, eq, missing, paper) -> list[str]:

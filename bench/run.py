@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -34,6 +35,7 @@ from threadpoolctl import threadpool_limits
 
 from equivalence import unconstrained_first_moves
 from harness import LABEL, close_loop, have, quiet_stdout, stats
+from limits_entry import joint_limit_entries, presets_end_to_end
 from paper_entry import paper_scenario
 from peers_mpc import DoMPC, PyControlMPC
 from peers_qp import CvxpyOSQP, DaqpModel, DaqpSolve, OSQPDirect
@@ -58,10 +60,10 @@ from problem import (
     reference,
     step_model,
 )
-from report import equivalence_lines, paper_lines, results_md, table, versions
+from report import equivalence_lines, limits_lines, paper_lines, results_md, table, versions
 
 # ------------------------------------------------------------------ main
-ENTRIES = ["dmc", "textbook", "qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control", "paper"]
+ENTRIES = ["dmc", "textbook", "qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control", "paper", "limits"]
 LIB = {"osqp": ["osqp"], "osqp-loose": ["osqp"], "cvxpy": ["cvxpy", "osqp"], "do-mpc": ["do_mpc", "casadi"], "python-control": ["control"], "daqp": ["daqp"], "daqp-model": ["daqp"]}
 CONSTRAINED = {"qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control"}
 
@@ -111,6 +113,7 @@ def _main(args) -> int:
     names = list(args.only) if args.only else list(ENTRIES)
     if smoke and not args.only:
         names.remove("paper")
+        names.remove("limits")  # the joint-speed-limited QDMC on paper-orientation: minutes, not a smoke test
         names.remove("python-control")  # 35 s a step
     n = 5 if smoke else args.samples
     missing = {}
@@ -133,7 +136,8 @@ def _main(args) -> int:
     runs: dict = {}
     setup_s: dict = {}
     DMC(a, P, M, Q=Q_W, R=R_W).step(np.zeros(NAX), r[1 : 1 + P])  # warm-up (first LAPACK calls), so set-up times compare
-    for nm in [x for x in names if x != "paper"]:
+    load_start = os.getloadavg()
+    for nm in [x for x in names if x not in ("paper", "limits")]:
         t0 = time.perf_counter()
         ctrl = build(nm, a, r)
         setup_s[nm] = time.perf_counter() - t0
@@ -158,6 +162,11 @@ def _main(args) -> int:
                 rms_b = float(np.sqrt(np.mean(e_b**2)))
                 runs[nm]["vs_ours"] = {"max_du_diff": d, "rms": runs[nm]["rms"], "rms_ours_same_samples": rms_b, "rms_diff": abs(runs[nm]["rms"] - rms_b)}
     paper = paper_scenario() if "paper" in names else None
+    lim = presets = None
+    if "limits" in names:
+        lim = joint_limit_entries(repeats=2 if smoke else 5, check_daqp=not smoke)
+        presets = None if smoke else presets_end_to_end()
+    load_end = os.getloadavg()
 
     # -------------------------------------------------------------- report
     rows = []
@@ -177,6 +186,12 @@ def _main(args) -> int:
     if paper:
         print()
         print("\n".join(paper_lines(paper)))
+    lim_lines = limits_lines(lim, presets) if lim else []
+    if lim_lines:
+        print()
+        print("\n".join(lim_lines))
+    print(f"\nload average (1, 5, 15 min): {' '.join(f'{v:.1f}' for v in load_start)} at the start, "
+          f"{' '.join(f'{v:.1f}' for v in load_end)} at the end ({os.cpu_count()} cores)")
     for nm, libs in missing.items():
         print(f"skipped {nm}: {libs} not importable")
     vers = versions()
@@ -187,10 +202,11 @@ def _main(args) -> int:
     meta = {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor(),
             "samples": n, "do_mpc_samples": entry_samples.get("do-mpc"), "python_control_samples": entry_samples.get("python-control"),
             "P": P, "M": M, "N": N_MODEL, "Q": Q_W, "R": R_W, "du_max": DU_MAX, "u_box": [U_MIN, U_MAX],
-            "osqp_settings": OSQP_SETTINGS, "entries": names, "skipped": missing, "versions": vers}
-    out = {"meta": meta, "results": rows, "equivalence": eq, "paper_scenario": paper}
+            "osqp_settings": OSQP_SETTINGS, "entries": names, "skipped": missing, "versions": vers,
+            "load_average": {"start": list(load_start), "end": list(load_end)}, "cpus": os.cpu_count()}
+    out = {"meta": meta, "results": rows, "equivalence": eq, "paper_scenario": paper, "joint_speed_limits": lim, "constrained_presets": presets}
     (HERE / "results.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
-    (HERE / "RESULTS.md").write_text(results_md(meta, lines, eq_lines, paper, missing, rows, eq) + "\n")
+    (HERE / "RESULTS.md").write_text(results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines) + "\n")
     print(f"\nwrote {HERE / 'results.json'} and {HERE / 'RESULTS.md'}")
     import sweep_bench  # the sweep entries: a section of their own in RESULTS.md (rerun on a full run, else kept)
 

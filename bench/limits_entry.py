@@ -15,6 +15,7 @@ QDMC replays them (sample by sample, the same QP each time).
 from __future__ import annotations
 
 import math
+import resource
 import time
 
 import numpy as np
@@ -86,12 +87,14 @@ def joint_limit_entries(repeats: int = REPEATS, check_daqp: bool = True) -> dict
         outputs = "pose" if name.endswith(":pose") else "position"
         a = _model(cell, outputs)
         run_loop(cell, make_controller(name, cell, a), name, sc.seed, outputs, engine="fused")  # loads the kernels
-        times, walls, iters = [], [], []
+        times, walls, iters, preempted = [], [], [], 0
         for _ in range(repeats):
             ctrl = make_controller(name, cell, a)
+            cs0 = resource.getrusage(resource.RUSAGE_SELF).ru_nivcsw
             t0 = time.perf_counter()
             run = run_loop(cell, ctrl, name, sc.seed, outputs, engine="fused")
             walls.append(time.perf_counter() - t0)
+            preempted += resource.getrusage(resource.RUSAGE_SELF).ru_nivcsw - cs0
             st = np.asarray(run.step_time_s) * 1e6
             times.append(st)
             iters.append(run.controller_stats["qp_iterations"])
@@ -102,6 +105,10 @@ def joint_limit_entries(repeats: int = REPEATS, check_daqp: bool = True) -> dict
             # the worst sample but the first of each run (its cold working set)
             "max_after_first_us": float(max(x[1:].max() for x in times)),
             "over_period_fraction": float(np.mean(t > PERIOD_S * 1e6)),
+            "over_period_steps": int(np.sum(t > PERIOD_S * 1e6)),
+            # how often the scheduler took the CPU away during the runs (involuntary context switches): a step that
+            # holds one of them is the machine's load, not the controller's work
+            "preemptions": int(preempted),
             "loop_wall_s": loop, "loop_realtime": sim_s / loop,
             "qp_iterations": iters[-1],
             "qp_iterations_median_of_runs": float(np.median([i["median"] for i in iters])),

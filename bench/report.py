@@ -45,6 +45,9 @@ def limits_lines(lim, presets) -> list[str]:
         out.append("Pooled over the repeats (each a fresh controller); max k>0: worst sample but each run's first (its cold working set); "
                    "QP it: iterations a sample (last run); loop: simulated s per wall s of the fused run; vs daqp: largest |planned move "
                    "- daqp's| over every sample of a closed loop, daqp replaying the same QPs (m, bound 1e-8).")
+        out.append("Steps over the period and the scheduler's preemptions of the process during those runs (involuntary context "
+                   "switches; each one that lands in a step adds a time slice of the machine's other work to it): "
+                   + "; ".join(f"{n} {e['over_period_steps']} steps, {e['preemptions']} preemptions" for n, e in lim.items()))
     for preset, p in (presets or {}).items():
         per = ", ".join(f"{n} median {c['step_median_us']:.1f} us (p99 {c['step_p99_us']:.1f}, > 1 ms {_pct(c['over_period_fraction'])}, "
                         f"speed / joint-speed violations {c['speed_violations']} / {c['joint_speed_violations']})"

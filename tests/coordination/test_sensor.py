@@ -213,3 +213,22 @@ def test_estimator_refuses_a_non_finite_measurement_as_none(bad):
     R[2, 2] = bad
     est.update(0, Measurement(0, plan(0), R), pose, plan, lambda j: np.eye(3))
     assert est.rejected == 1 and est.updates == 0 and np.all(np.isfinite(est.deviation_R))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 12345])
+def test_draws_are_numpys_stream_bit_for_bit(seed):
+    """The compiled draws against the Generator called from Python (two normal triples and a uniform per acquisition)."""
+    cfg = SensorConfig(noise_std_m=2e-5, orientation_noise_std_rad=3e-4, dropout_probability=0.2)
+    s = LaserSensor(cfg, 1e-3, seed=seed)
+    noise, rot, drop = s.draws(500)
+    rng = np.random.default_rng(seed)
+    for i in range(500):
+        np.testing.assert_array_equal(noise[i], rng.normal(0.0, 1.0, 3) * 2e-5)
+        np.testing.assert_array_equal(rot[i], rng.normal(0.0, 1.0, 3) * 3e-4)
+        assert drop[i] == (rng.random() < 0.2)
+    # the generator moved on exactly as far: one acquisition more draws the next numbers
+    n1, r1, d1 = s._draw()
+    np.testing.assert_array_equal(n1, rng.normal(0.0, 1.0, 3) * 2e-5)
+    np.testing.assert_array_equal(r1, rng.normal(0.0, 1.0, 3) * 3e-4)
+    assert d1 == (rng.random() < 0.2)
+    assert 0.1 < drop.mean() < 0.3

@@ -11,7 +11,9 @@ objects); :func:`fusable` and :func:`_engine` pick the runner
 
 from __future__ import annotations
 
+import copy
 import math
+from collections import OrderedDict
 from functools import lru_cache
 
 import numpy as np
@@ -39,9 +41,9 @@ def make_controller(name: str, cell: Cell, a: np.ndarray):
     ny = a.shape[1]
     d = sc.dmc
     if kind == "dmc":
-        return DMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha)
+        return _built(DMC, a, d, {})
     if kind == "qdmc":
-        return QDMC(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha, **qdmc_limits(cell, ny))
+        return _built(QDMC, a, d, qdmc_limits(cell, ny))
     p = sc.pid
     if p.tune:
         a00 = np.ascontiguousarray(a[:, 0, 0], dtype=float)
@@ -53,6 +55,33 @@ def make_controller(name: str, cell: Cell, a: np.ndarray):
         # the rotational loops: the same gains (the servo response is the same), rate limit 1 rad/s
         du[3:] = cell.period_s
     return PID(kp, ki, kd, cell.period_s, n_axes=ny, derivative_filter_s=tf, du_max=du)
+
+
+#: built DMC / QDMC controllers by everything they are made of, copied for each run (least recently used dropped beyond 8)
+_BUILT: OrderedDict = OrderedDict()
+_BUILT_SIZE = 8
+
+
+def _built(cls, a: np.ndarray, d, kw: dict):
+    """A fresh ``cls(a, d.P, d.M, Q, R, h, alpha, **kw)``: a copy of the one built for the same model, weights and limits.
+
+    Building costs the gain (and for QDMC the QP's factors: 0.3-0.6 s for
+    the 6D pose with joint-speed rows), a copy a few milliseconds; runs of a
+    study and repeated simulations of one cell share them.  A copy is what
+    the constructor would give (the controllers copy and unpickle to the same
+    state; run_loop resets it).
+    """
+    key = (cls.__name__, a.shape, a.tobytes(), d.P, d.M, repr(d.Q), repr(d.R), repr(d.h), repr(d.alpha),
+           tuple((k, np.asarray(v).tobytes() if isinstance(v, np.ndarray) else v) for k, v in sorted(kw.items())))
+    tpl = _BUILT.get(key)
+    if tpl is None:
+        tpl = cls(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha, **kw)
+        _BUILT[key] = tpl
+        while len(_BUILT) > _BUILT_SIZE:
+            _BUILT.popitem(last=False)
+    else:
+        _BUILT.move_to_end(key)
+    return copy.deepcopy(tpl)
 
 
 @lru_cache(maxsize=32)

@@ -19,7 +19,6 @@ import resource
 import time
 
 import numpy as np
-
 from harness import stats
 
 REPEATS = 5

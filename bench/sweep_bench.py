@@ -48,13 +48,19 @@ def _simulate_times(repeats: int = 10) -> dict:
     from dualarm.sim.cell import build_cell
     from dualarm.study.worker import CellCache, simulate_cached
 
+    from dualarm.sim.cell_cache import uncached
+
     sc = load_scenario("paper")
     simulate(sc, controllers=["dmc"])  # warm: numba's kernels
-    ends, cells, metrics, cached = [], [], [], []
+    ends, cells, metrics, cached, fresh = [], [], [], [], []
     for _ in range(repeats):
         t = time.perf_counter()
         r = simulate(sc, controllers=["dmc"])
         ends.append(time.perf_counter() - t)
+        with uncached():  # the cell built and the model identified anew
+            t = time.perf_counter()
+            simulate(sc, controllers=["dmc"])
+            fresh.append(time.perf_counter() - t)
         t = time.perf_counter()
         build_cell(sc)
         cells.append(time.perf_counter() - t)
@@ -69,7 +75,8 @@ def _simulate_times(repeats: int = 10) -> dict:
         cached.append(time.perf_counter() - t)
     med = statistics.median
     return {
-        "simulate_s": med(ends), "build_cell_s": med(cells), "metrics_s": med(metrics), "cached_run_s": med(cached),
+        "simulate_s": med(ends), "simulate_uncached_s": med(fresh), "build_cell_s": med(cells), "metrics_s": med(metrics),
+        "cached_run_s": med(cached),
         "simulated_s": sc.samples * sc.timing.period_s,
     }
 
@@ -95,9 +102,18 @@ def _local(spec, workers: int) -> float:
 
     from dualarm.study.executors import _init_worker, _pool_context
 
+    import resource
+
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=_init_worker) as pool:
         list(pool.map(_warm_task, range(4 * workers)))  # every worker started and warm
-        return _sweep_once(spec, executor=pool)
+        me0 = resource.getrusage(resource.RUSAGE_SELF)
+        kids0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        dt = _sweep_once(spec, executor=pool)
+        me1 = resource.getrusage(resource.RUSAGE_SELF)
+    kids1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers' CPU time, counted once they have exited
+    cpu = {"parent_cpu_s": (me1.ru_utime + me1.ru_stime) - (me0.ru_utime + me0.ru_stime),
+           "workers_cpu_s": (kids1.ru_utime + kids1.ru_stime) - (kids0.ru_utime + kids0.ru_stime)}
+    return dt, cpu
 
 
 def _warm_task(_):
@@ -128,8 +144,9 @@ def run_sweep_bench(runs: int = 1000) -> tuple[dict, str]:
     res: dict = {"runs": runs, "simulate": _simulate_times()}
     for kind, fn in (("local", _local), ("dask", _dask)):
         for w in (1, 2):
-            dt = fn(spec, w)
-            res[f"{kind}_{w}"] = {"wall_s": dt, "runs_per_s": runs / dt, "load_average_1min": os.getloadavg()[0]}
+            out = fn(spec, w)
+            dt, cpu = out if isinstance(out, tuple) else (out, {})
+            res[f"{kind}_{w}"] = {"wall_s": dt, "runs_per_s": runs / dt, "load_average_1min": os.getloadavg()[0], **cpu}
             print(f"  {kind} {w} worker(s): {dt:.1f} s, {runs / dt:.1f} runs/s", flush=True)
     return res, section(res)
 
@@ -158,13 +175,23 @@ def section(res: dict) -> str:
         lines += ["", f"The machine was busy while this ran (1-minute load average {min(loads):.1f} to {max(loads):.1f} on "
                   f"{os.cpu_count()} cores, other processes included): the wall times and the speed-ups are the machine's, "
                   "not the code's; rerun on a quiet machine."]
+    cpu = [(w, res[f"local_{w}"]) for w in (1, 2) if "workers_cpu_s" in res.get(f"local_{w}", {})]
+    if cpu:
+        lines += ["", "Local pool, CPU time (s) during the sweep: " + "; ".join(
+            f"{w} worker{'s' if w > 1 else ''}: workers {c['workers_cpu_s']:.1f} ({1e3 * c['workers_cpu_s'] / n:.1f} ms a run), "
+            f"this process {c['parent_cpu_s']:.1f} (validation, dispatch, the tables)" for w, c in cpu)
+            + ". The workers' CPU time a run against the wall time says what the speed-up lost: more CPU a run with 2 workers is "
+            "contention inside the machine, a wall time above the CPU time over the workers is waiting for a core."]
     rt = s["simulated_s"] / s["simulate_s"]
+    fresh = s.get("simulate_uncached_s")
     lines += [
         "",
         f"- `simulate(load_scenario(\"paper\"), controllers=[\"dmc\"])` end to end: {1e3 * s['simulate_s']:.1f} ms "
-        f"(median of 10) = {rt:.0f}x faster than real time ({s['simulated_s']:.1f} s simulated); of it `build_cell` "
-        f"{1e3 * s['build_cell_s']:.1f} ms and the metrics {1e3 * s['metrics_s']:.1f} ms.",
-        f"- A sweep's run reuses the worker's built cell and identified model (`dualarm.study.worker.CellCache`): "
+        f"(median of 10) = {rt:.0f}x faster than real time ({s['simulated_s']:.1f} s simulated), the cell and the model from "
+        "the process's cache (`dualarm.sim.cell_cache`: built once per set of cell-defining parameters)"
+        + (f"; building the cell and identifying the model anew each time: {1e3 * fresh:.1f} ms" if fresh else "")
+        + f". `build_cell` alone {1e3 * s['build_cell_s']:.1f} ms, the metrics {1e3 * s['metrics_s']:.1f} ms.",
+        f"- A sweep's run reuses the worker's built cell and identified model (`dualarm.sim.cell_cache.CellCache`): "
         f"{1e3 * s['cached_run_s']:.1f} ms a run (loop and metrics).",
         END,
     ]

@@ -41,6 +41,16 @@ class UnreachableTarget(DualArmError):
         super().__init__(message)
 
 
+class RobotConnectionLost(UnreachableTarget):
+    """A robot's connection or data stream was lost while driving it (``dualarm drive``): a protective stop.
+
+    Like :class:`UnreachableTarget` it ends a run part-way, with the results
+    up to the stop (``result``, when attached); its own exit code tells the two apart.
+    """
+
+    exit_code = 5
+
+
 class InfeasibleProblem(DualArmError):
     """An optimisation problem has no solution."""
 

@@ -1,4 +1,4 @@
-"""Command line: ``dualarm run | presets | validate | calibrate``, one module per command.
+"""Command line: ``dualarm run | presets | validate | calibrate | sweep | report | emulate-robot | drive``, one module per command.
 
 A thin shell: it parses arguments, calls the library, prints a table and
 writes files.  Errors in the input end with one line on stderr and exit code
@@ -13,11 +13,11 @@ from __future__ import annotations
 import argparse
 
 from dualarm import __version__
-from dualarm.cli import calibrate, presets, report, run, sweep, validate
+from dualarm.cli import calibrate, drive, emulate, presets, report, run, sweep, validate
 from dualarm.cli._common import EXIT_CODES, command_line, err
 from dualarm.errors import DualArmError
 
-COMMANDS = {"run": run, "presets": presets, "validate": validate, "calibrate": calibrate, "sweep": sweep, "report": report}
+COMMANDS = {"run": run, "presets": presets, "validate": validate, "calibrate": calibrate, "sweep": sweep, "report": report, "emulate-robot": emulate, "drive": drive}
 
 
 def _parser() -> argparse.ArgumentParser:

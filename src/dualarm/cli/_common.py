@@ -10,7 +10,8 @@ from dualarm.errors import ConfigError, DualArmError
 EXIT_CODES = (
     "exit codes: 0 done; 2 bad input or an --out that may not be written (nothing is written); "
     "3 the run failed (e.g. the slave could not reach its command: the results up to the failure are written, "
-    'metrics.json has "status": "failed" and the error); 4 --strict and a warning was raised'
+    'metrics.json has "status": "failed" and the error); 4 --strict and a warning was raised; '
+    "5 (drive) a robot's connection was lost: protective stop, the results up to it are written"
 )
 
 

@@ -85,8 +85,11 @@ def add_parser(sub) -> None:
     r.add_argument("--quiet", action="store_true", help="print only the output directory (and warnings)")
 
 
-def write_outputs(result, out: ResultDir, figures: bool, report: bool = False) -> list[str]:
-    """Write the result's files under the output rule; returns warnings about files that could not be made."""
+def write_outputs(result, out: ResultDir, figures: bool, report: bool = False, extra=None) -> list[str]:
+    """Write the result's files under the output rule; returns warnings about files that could not be made.
+
+    ``extra(tmp, problems)``, if given, writes further files into the temporary directory (``dualarm drive``'s timing).
+    """
     from dualarm.report.timeseries import write_timeseries
 
     problems: list[str] = []
@@ -108,6 +111,8 @@ def write_outputs(result, out: ResultDir, figures: bool, report: bool = False) -
                     problems.append(f"figures not written for the failed run ({type(exc).__name__}: {exc})")
             else:
                 write_figures(result, tmp)
+        if extra is not None:
+            extra(tmp, problems)
         if report and result.scenario.outputs.timeseries:  # read back from the files just written, before the move
             from dualarm.report.html import REPORT_FILE, run_report_html, write_text_atomic
 

@@ -37,7 +37,7 @@ from dualarm.coordination.estimator import MasterEndEstimator
 from dualarm.coordination.frames import rotation_angle
 from dualarm.coordination.sensor import LaserSensor
 from dualarm.coordination.supervisor import F_FROZEN, F_GATED, F_REACQUIRED, S_FINAL, S_WHY_J, S_WHY_V, supervisor_settings
-from dualarm.errors import ConfigError, MeasurementError, UnreachableTarget
+from dualarm.errors import ConfigError, MeasurementError, RobotConnectionLost, UnreachableTarget
 from dualarm.sim import loop
 from dualarm.sim._qdmc_fused import joint_move_matrix_into
 from dualarm.sim.cell import Cell, build_cell  # noqa: F401 - build_cell importable from here as before
@@ -53,7 +53,7 @@ from dualarm.task.scenario import parse_controller
 SNAPSHOT_EVERY = 100
 
 
-def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "position", engine: str = "auto") -> ControllerRun:
+def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "position", engine: str = "auto", runner=None) -> ControllerRun:
     """Run one closed loop over the scenario's samples with ``controller`` (see :mod:`dualarm.sim.loop`).
 
     ``engine``: "fused" runs every sample in one compiled call (DMC on its
@@ -69,8 +69,16 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
     inf in its input raises :class:`~dualarm.errors.MeasurementError` before
     it is called; an unreachable command ends the run early (the returned
     run's ``failure`` says where and why).
+
+    ``runner``: instead of :func:`~dualarm.sim.loop.run_stepwise` (same
+    arguments and status), e.g. the real-time runner of
+    :mod:`dualarm.realtime.drive`; it may return ``loop.STOPPED`` with
+    ``fail[0]`` = the rows recorded, and say why in its ``failure`` (a dict
+    like :func:`failure_report`'s, or None).
     """
-    use = _engine(engine, controller)
+    if runner is not None and cell.physics:
+        raise ConfigError("a real-time runner drives robots, not the physics plant: use plant.kind = kinematic", "plant.kind")
+    use = "stepwise" if runner is not None else _engine(engine, controller)
     cell = faulted_cell(cell)  # the master's faults (a slip, a stop) change what the master does
     K, T = cell.samples, cell.period_s
     P = cell.scenario.dmc.P
@@ -148,8 +156,8 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
                 if controller._G is not None:
                     joint_move_matrix_into(pl.s_consts, pl.s_jtype, q, pl.T_w_task, J6, G6)
                     controller.update_move_matrix(G6)
-        status = loop.run_stepwise(pl, st, rc, controller, hook, (controller._ws, ws_off, snap_free, snap_err) if on_ws else None,
-                                   snapshots, SNAPSHOT_EVERY, name)
+        status = (runner or loop.run_stepwise)(pl, st, rc, controller, hook, (controller._ws, ws_off, snap_free, snap_err) if on_ws else None,
+                                               snapshots, SNAPSHOT_EVERY, name)
         if is_qdmc and st.steps[0]:
             qp_iters[int(st.steps[0]) - 1] = controller.last_iterations
     steps = int(st.steps[0])
@@ -181,6 +189,10 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         n_ok = k
         rc.q_s_cmd[n_ok - 1] = rc.q_s_cmd[n_ok - 2] if n_ok > 1 else rc.q_s[0]
         failed = failure_report(exc, name, rc.command[:n_ok], cell)
+        snapshots = {j: v for j, v in snapshots.items() if j < n_ok}
+    if status == loop.STOPPED:  # the runner ended early (its duration, or a robot was lost): rows 0..fail[0]-1
+        n_ok = int(fail[0])
+        failed = getattr(runner, "failure", None)
         snapshots = {j: v for j, v in snapshots.items() if j < n_ok}
     sensor_stats = {
         "acquired": sensor.acquired,
@@ -296,7 +308,7 @@ def failure_report(exc: UnreachableTarget, name: str, command: np.ndarray, cell:
     }
 
 
-def simulate(scenario, controllers: list | None = None, engine: str = "auto") -> SimResult:
+def simulate(scenario, controllers: list | None = None, engine: str = "auto", runner=None) -> SimResult:
     """Run the scenario: identify the slave's step response, then one closed loop per controller.
 
     ``controllers`` overrides ``scenario.run.controllers``: names (dmc,
@@ -305,14 +317,15 @@ def simulate(scenario, controllers: list | None = None, engine: str = "auto") ->
     ``reset(y0, u0)``, ``step(y_measured, reference) -> u``, optionally
     ``name``, ``outputs`` and ``setup(step_response, period_s, horizon)``),
     each scored like the built-in ones.  ``engine`` picks the runner (see
-    :func:`run_loop`).  Returns a :class:`SimResult` whose ``metrics`` is
-    the dict written to metrics.json.
+    :func:`run_loop`; ``runner`` replaces the stepwise runner there).
+    Returns a :class:`SimResult` whose ``metrics`` is the dict written to
+    metrics.json.
     """
     with single_thread_blas():
-        return _simulate(scenario, controllers, engine)
+        return _simulate(scenario, controllers, engine, runner)
 
 
-def _simulate(scenario, controllers, engine) -> SimResult:
+def _simulate(scenario, controllers, engine, runner=None) -> SimResult:
     from dualarm.report.metrics import compute_metrics
 
     entries = _entries(list(controllers) if controllers is not None else list(scenario.run.controllers), scenario)
@@ -336,7 +349,7 @@ def _simulate(scenario, controllers, engine) -> SimResult:
             ctrl = obj
             if callable(getattr(obj, "setup", None)):
                 obj.setup(a.copy(), cell.period_s, d.P)
-        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed, outputs, engine=engine)
+        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed, outputs, engine=engine, runner=runner)
     result = SimResult(
         scenario=scenario,
         runs=runs,
@@ -353,7 +366,8 @@ def _simulate(scenario, controllers, engine) -> SimResult:
     if failures:
         # the results up to the failure travel with the error, so that they can be written and looked at
         first = failures[0]
-        exc = UnreachableTarget(first["error"], first["sample"], first["time_s"])
+        kind = RobotConnectionLost if first.get("kind") == "robot_lost" else UnreachableTarget
+        exc = kind(first["error"], first["sample"], first["time_s"])
         exc.result = result
         raise exc
     return result

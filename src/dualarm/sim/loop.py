@@ -71,7 +71,7 @@ from dualarm.plant._mj_kernel import arm_period
 from dualarm.robot.servo import servo_step
 from dualarm.sim._qdmc_fused import qdmc_fused_step, qdmc_record
 from dualarm.sim.loop_data import (  # noqa: F401 - the run's data, importable from here as before
-    _CLOCK_MONOTONIC, BAD_MEASUREMENT, BAD_SHAPE, DMC_KIND, IK_FAILED, IK_ITERATIONS, IK_TOL, OK, PID_KIND, QDMC_KIND, Plan, Record, State,
+    _CLOCK_MONOTONIC, BAD_MEASUREMENT, BAD_SHAPE, DMC_KIND, IK_FAILED, IK_ITERATIONS, IK_TOL, OK, PID_KIND, QDMC_KIND, STOPPED, Plan, Record, State,
     _clock_ns, _copy_rows, dmc_offsets, now_ns, prepare,
 )
 
@@ -425,7 +425,7 @@ def output_now(pl: Plan, st: State) -> np.ndarray:
 
 
 __all__ = [
-    "BAD_MEASUREMENT", "BAD_SHAPE", "DMC_KIND", "IK_FAILED", "OK", "PID_KIND", "Plan", "QDMC_KIND", "Record", "State",
+    "BAD_MEASUREMENT", "BAD_SHAPE", "DMC_KIND", "IK_FAILED", "OK", "PID_KIND", "Plan", "QDMC_KIND", "Record", "STOPPED", "State",
     "actuate", "checked_command", "dmc_offsets", "dmc_record", "estimator_state", "observe", "output_now", "prepare",
     "run_fused", "run_stepwise", "supervisor_settings",
 ]

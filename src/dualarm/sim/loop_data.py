@@ -26,8 +26,9 @@ from dualarm.coordination.supervisor import SUP_SIZE, supervisor_state
 #: status of observe, actuate and the runners: ok, the slave's IK failed
 #: (State.fail = [sample, residual, x, y, z]), the controller's input not finite
 #: (fail = [sample, 0 (y) or 1 (reference), row, column, value]), a controller
-#: that does not fit the loop's shapes
-OK, IK_FAILED, BAD_MEASUREMENT, BAD_SHAPE = 0, 1, 2, 3
+#: that does not fit the loop's shapes, a runner that stopped before the last sample
+#: (fail[0] = the rows recorded; the real-time runner of :mod:`dualarm.realtime.drive`)
+OK, IK_FAILED, BAD_MEASUREMENT, BAD_SHAPE, STOPPED = 0, 1, 2, 3, 4
 #: controllers the fused runner runs
 DMC_KIND, PID_KIND, QDMC_KIND = 0, 1, 2
 #: the IK's tolerance and iteration limit (the toolbox's LM, as Arm.ik)
@@ -228,5 +229,5 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
 
 __all__ = [
     "BAD_MEASUREMENT", "BAD_SHAPE", "DMC_KIND", "IK_FAILED", "IK_ITERATIONS", "IK_TOL", "OK", "PID_KIND", "Plan", "QDMC_KIND", "Record",
-    "State", "dmc_offsets", "now_ns", "prepare",
+    "STOPPED", "State", "dmc_offsets", "now_ns", "prepare",
 ]

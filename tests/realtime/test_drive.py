@@ -106,7 +106,7 @@ def test_a_killed_emulator_is_a_protective_stop(ur_pair, tmp_path):
     _, errs = p.communicate(timeout=120)
     exited_s = time.monotonic() - killed_at
     assert p.returncode == 5, errs
-    ours = [ln for ln in errs.splitlines() if ln.startswith("dualarm:")]  # (ur_rtde prints its own lines too)
+    ours = [ln for ln in errs.splitlines() if ln.startswith("dualarm: error:")]  # (ur_rtde prints its own lines; warnings may come)
     assert len(ours) == 1 and "protective stop" in ours[0] and ur_pair.master_host in ours[0], errs
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     rt = m["realtime"]

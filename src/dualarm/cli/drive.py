@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
             "simulation's joint servos).\n\n"
             "Writes what `dualarm run` writes (metrics.json, scenario.json, timeseries.csv, figures, --report) and "
             "the timing: metrics.json \"realtime\" (cycle times, start jitter p50/p99/max, deadline misses), "
-            "timing.csv (each cycle's start and end) and fig11_timing.png. A missed deadline is counted and "
+            "timing.csv (each cycle's start and end) and fig12_timing.png. A missed deadline is counted and "
             "survived. A lost connection (closed, refused, or no new data for --stale-ms) is a protective stop: "
             "the other arm is stopped, the results up to then are written, exit 5.\n\n"
             "SAFETY on real robots: start with the speed slider reduced, keep the enabling device / emergency stop "
@@ -147,7 +147,7 @@ def run(args) -> int:
             try:
                 write_timing(runner.start_s[:n], runner.end_s[:n], RTDE_PERIOD_S, timing, tmp)
             except Exception as exc:  # noqa: BLE001 - reported, the data files are written
-                problems.append(f"fig11_timing.png not written ({type(exc).__name__}: {exc})")
+                problems.append(f"fig12_timing.png not written ({type(exc).__name__}: {exc})")
 
     problems = write_outputs(result, out, figures=not args.no_figures, report=args.report, extra=extra)
     if not args.quiet:

@@ -180,11 +180,15 @@ class RealTimeRunner:
         return loop.OK  # pragma: no cover - the loop returns at k == K_run
 
     def _lost(self, exc: RobotLost, rows: int, st, name: str) -> int:
-        """The protective stop: every robot stopped (a lost one only let go), the rows so far kept."""
+        """The protective stop: every robot still there is stopped (``stop``, else ``close``), the rows so far kept.
+
+        :attr:`stopped_at` is when the stop commands are done; letting go of
+        the robots (``close``, the lost one's connection) comes after it.
+        """
         self.lost_at = time.monotonic()
         for robot in (self.slave, self.master):
             try:
-                robot.close()
+                (getattr(robot, "stop", None) or robot.close)()
             except (RobotLost, RuntimeError, OSError):
                 pass
         self.stopped_at = time.monotonic()

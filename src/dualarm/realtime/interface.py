@@ -5,7 +5,9 @@ A robot is anything with
 * ``read_state() -> (q, qd, t)``: joint angles (rad), joint speeds (rad/s)
   and the robot's own clock (s), the newest the robot has sent;
 * ``command(q_target)``: the joint target (rad) for the next period;
-* ``close()``: stop and let go; safe to call twice.
+* ``close()``: stop and let go; safe to call twice;
+* optionally ``stop()``: stop the arm at once, without letting go (the
+  protective stop calls it on every robot still there, ``close`` later).
 
 :class:`InProcessRobot` is today's kinematic plant (the joint servos of the
 simulation, one servo period per command); :class:`~dualarm.realtime.ur.URRobot`

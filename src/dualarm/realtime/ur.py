@@ -79,7 +79,7 @@ class URRobot:
         if self.lost:
             raise RobotLost(self.lost)
         try:
-            if not self.recv.isConnected():
+            if not (self.recv.isConnected() and self.ctrl.isConnected()):
                 raise self._lose("connection lost")
             q, qd, t = self.recv.getActualQ(), self.recv.getActualQd(), self.recv.getTimestamp()
         except RuntimeError as exc:
@@ -129,14 +129,22 @@ class URRobot:
         if not ok:
             raise self._lose("servoJ refused (the control script is not running, or a protective stop)")
 
+    def stop(self) -> None:
+        """Stop the arm (servoStop: it decelerates at 4 rad/s^2) if the robot is still there; a lost one is left alone."""
+        try:
+            if not self.lost and not self.closed and self.ctrl.isConnected():
+                self.ctrl.servoStop(4.0)
+        except RuntimeError:
+            pass
+
     def close(self) -> None:
         """Stop (servoStop, then the control script) if the robot is still there; then disconnect."""
         if self.closed:
             return
+        self.stop()
         self.closed = True
         try:
             if not self.lost and self.ctrl.isConnected():
-                self.ctrl.servoStop(4.0)
                 self.ctrl.stopScript()
         except RuntimeError:
             pass

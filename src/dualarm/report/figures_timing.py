@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 
 from dualarm.report.plotting import _new_figure, _save
 
-FILE = "fig11_timing.png"
+FILE = "fig12_timing.png"
 
 
 def draw_timing(start_s: np.ndarray, end_s: np.ndarray, period_s: float, timing: dict) -> Figure:
@@ -41,5 +41,5 @@ def draw_timing(start_s: np.ndarray, end_s: np.ndarray, period_s: float, timing:
 
 
 def write_timing(start_s, end_s, period_s: float, timing: dict, out_dir) -> None:
-    """fig11_timing.png into ``out_dir``."""
+    """fig12_timing.png into ``out_dir``."""
     _save(draw_timing(start_s, end_s, period_s, timing), out_dir / FILE)

@@ -35,6 +35,7 @@ unpaced, reproduce the stepwise run bit for bit.
 
 from __future__ import annotations
 
+import copy
 import gc
 import time
 
@@ -238,8 +239,7 @@ def cpu_times() -> tuple[int, int] | None:
 
 def _warm_up(pl, st, rc, dmc_ws, snap_every: int) -> None:
     """observe, actuate (and dmc_record) once on copies: their compiled code is loaded before the first cycle."""
-    cp = lambda tup: type(tup)(*[a.copy() for a in tup])
-    p, s, r = cp(pl), cp(st), cp(rc)
+    p, s, r = copy.deepcopy((pl, st, rc))
     if loop.observe(0, p, s, r) == loop.OK:
         loop.actuate(0, p, s, r)
     if dmc_ws is not None:

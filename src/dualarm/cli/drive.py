@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
             "simulation's joint servos).\n\n"
             "Writes what `dualarm run` writes (metrics.json, scenario.json, timeseries.csv, figures, --report) and "
             "the timing: metrics.json \"realtime\" (cycle times, start jitter p50/p99/max, deadline misses), "
-            "timing.csv (each cycle's start and end) and fig12_timing.png. A missed deadline is counted and "
+            "timing.csv (each cycle's start, end and ideal start, s) and fig12_timing.png. A missed deadline is counted and "
             "survived. A lost connection (closed, refused, or no new data for --stale-ms) is a protective stop: "
             "the other arm is stopped, the results up to then are written, exit 5.\n\n"
             "SAFETY on real robots: start with the speed slider reduced, keep the enabling device / emergency stop "
@@ -139,13 +139,14 @@ def run(args) -> int:
     n = runner.cycles
 
     def extra(tmp, problems):
-        lines = ["cycle,start_s,end_s"] + [f"{k},{runner.start_s[k]:.9f},{runner.end_s[k]:.9f}" for k in range(n)]
+        lines = ["cycle,start_s,end_s,ideal_start_s"] + [f"{k},{runner.start_s[k]:.9f},{runner.end_s[k]:.9f},{runner.ideal_s[k]:.9f}"
+                                                          for k in range(n)]
         (tmp / "timing.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
         if not args.no_figures and n > 0:
             from dualarm.report.figures_timing import write_timing
 
             try:
-                write_timing(runner.start_s[:n], runner.end_s[:n], RTDE_PERIOD_S, timing, tmp)
+                write_timing(runner.start_s[:n], runner.end_s[:n], runner.ideal_s[:n], RTDE_PERIOD_S, timing, tmp)
             except Exception as exc:  # noqa: BLE001 - reported, the data files are written
                 problems.append(f"fig12_timing.png not written ({type(exc).__name__}: {exc})")
 

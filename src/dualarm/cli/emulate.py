@@ -19,7 +19,7 @@ def add_parser(sub) -> None:
             "Serve an emulated Universal Robots e-Series controller at --host: RTDE on port 30004 (protocol 2: version, "
             "controller version, recipes, start/pause, data at 500 Hz), the dashboard commands ur_rtde uses on 29999, "
             "and a sink for the uploaded control script on 30003, whose register protocol (servoJ, stop, stop script) "
-            "the emulator plays. The joints are the simulation's joint servos stepping in real time at 500 Hz. "
+            "the emulator plays. The joints are the simulation's joint servos (--plant kinematic) or the physics plant (--plant mujoco), stepping in real time at 500 Hz. "
             "It has no authentication, like the real controller: it binds only --host, and refuses an address that is "
             "not loopback unless --allow-remote. ur_rtde has no port argument: run a second emulator on another "
             "loopback address (127.0.0.2). Stops on Ctrl-C or SIGTERM. Exit codes: 0 stopped; 2 bad input (nothing served)."
@@ -27,7 +27,9 @@ def add_parser(sub) -> None:
     )
     e.add_argument("--model", default="UR5", help="the arm's model (default UR5; any model name of the scenario schema)")
     e.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    e.add_argument("--plant", choices=PLANTS, default="kinematic", help="the joints: kinematic servos (default) or the physics plant")
+    e.add_argument("--plant", choices=PLANTS, default="kinematic",
+                   help="the joints: kinematic servos (default), or the physics plant (MuJoCo rigid-body dynamics under PD drives with gravity "
+                   "compensation, [plant] of --scenario)")
     e.add_argument("--allow-remote", action="store_true", help="allow an address that is not loopback (no authentication!)")
     e.add_argument("--scenario", help="start where this scenario's arm starts, with its servo settings and model")
     e.add_argument("--arm", choices=("master", "slave"), default="slave", help="which arm of --scenario (default slave)")
@@ -62,8 +64,6 @@ def build(args):
     )
 
     host = check_host(args.host, args.allow_remote)  # before the heavy imports: a refusal is at once
-    if args.plant == "mujoco":
-        raise ConfigError("the physics plant is not available in this version; use --plant kinematic", "--plant")
     from dualarm.realtime.interface import KinematicJoints
     from dualarm.robot.arm import Arm
     from dualarm.robot.servo import JointServo
@@ -79,6 +79,10 @@ def build(args):
         s = sc.servo
         servo = JointServo(6, s.natural_frequency_hz, s.damping, PERIOD_S, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
         model = getattr(sc, args.arm).model or args.model
+        if args.plant == "mujoco":
+            from dualarm.sim.physics_stage import physics_arm
+
+            joints = physics_arm(cell, args.arm, q0)
     else:
         q0 = _start_posture(args)
         from dualarm.task.schema_arms import ServoSpec
@@ -87,7 +91,14 @@ def build(args):
         servo = JointServo(6, s.natural_frequency_hz, s.damping, PERIOD_S, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
         arm = Arm(args.model)
         model = args.model
-    return Emulator(host, KinematicJoints(servo, q0), model=str(model), tcp=tcp_pose_function(arm), rt_priority=args.rt_priority)
+        if args.plant == "mujoco":
+            from dualarm.plant.physics import PhysicsArm
+            from dualarm.robot.dynamics import arm_dynamics
+
+            joints = PhysicsArm(arm_dynamics(arm), PERIOD_S, q0, bandwidth_hz=s.natural_frequency_hz, damping=s.damping)
+    if args.plant == "kinematic":
+        joints = KinematicJoints(servo, q0)
+    return Emulator(host, joints, model=str(model), tcp=tcp_pose_function(arm), rt_priority=args.rt_priority)
 
 
 def run(args) -> int:

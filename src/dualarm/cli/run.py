@@ -32,6 +32,7 @@ RUN_FILES = (
     "fig9_seam_error.png  (seams) torch-to-seam position and orientation error",
     "fig10_faults.png   (faults, supervisor) torch-to-seam error with the fault windows and supervisor states",
     "fig11_torques.png  (physics plant) every joint's torque against its limit, slave and master",
+    "fig13_forecast.png (Kalman estimator) the master's deviation, its estimate and the forecast with its band",
     "events.json        (faults, supervisor) [{t_s, kind, detail, controller}]: fault starts and ends, supervisor "
     "transitions with their reasons, rejected frames per second",
     f"{MARKER}     marks the directory as dualarm's (version, command), so a later run may replace it",

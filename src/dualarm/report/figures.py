@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 
 from dualarm.report.figures_beyond import draw_fig8_limits, draw_fig9_seam_error, fig8_limits, fig9_seam_error
 from dualarm.report.figures_faults import draw_fig10_faults, fig10_faults, supervised_runs
+from dualarm.report.figures_forecast import draw_fig13_forecast, fig13_forecast, forecast_runs
 from dualarm.report.figures_torques import draw_fig11_torques, fig11_torques, torque_runs
 from dualarm.report.plotting import (
     AXES,
@@ -60,6 +61,7 @@ FIGURE_FILES = {
     "fig9_seam_error": "fig9_seam_error.png",
     "fig10_faults": "fig10_faults.png",
     "fig11_torques": "fig11_torques.png",
+    "fig13_forecast": "fig13_forecast.png",
 }
 
 # --------------------------------------------------------------------------- fig. 4
@@ -393,6 +395,8 @@ def write_figures(result, out_dir) -> dict[str, Path]:
         funcs["fig10_faults"] = fig10_faults
     if torque_runs(result):  # the physics plant
         funcs["fig11_torques"] = fig11_torques
+    if forecast_runs(result):  # the Kalman estimator
+        funcs["fig13_forecast"] = fig13_forecast
     return {name: f(result, out / FIGURE_FILES[name]) for name, f in funcs.items()}
 
 
@@ -412,6 +416,8 @@ def draw_figure(name: str, result, **kwargs) -> Figure:
         return draw_fig10_faults(result, **kwargs)
     if name == "fig11_torques":  # physics-plant runs only
         return draw_fig11_torques(result, **kwargs)
+    if name == "fig13_forecast":  # the Kalman estimator only
+        return draw_fig13_forecast(result, **kwargs)
     if name not in DRAW:
         raise ValueError(f"unknown figure {name!r}; choose one of {', '.join(DRAW)}")
     return DRAW[name](result, **kwargs)

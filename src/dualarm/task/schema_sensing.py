@@ -97,7 +97,9 @@ class SensorSpec(_Model):
     #: estimator = "kalman": the band (Hz) the bank's model frequencies span, log-spaced
     kalman_band_hz: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2, validate_default=True)] = [0.5, 12.0]
     #: estimator = "kalman": number of models (frequencies) in the bank
-    kalman_models: Annotated[int, Field(ge=1, le=64)] = 16
+    #: (32 log-spaced over 0.5-12 Hz: neighbours 10.8 % apart, a tone at most 5.4 % off a model; 16 models are
+    #: 23.6 % apart, and measured on seam-line at 2-3 Hz and 20-50 ms latency they leave about 1.5 x the error)
+    kalman_models: Annotated[int, Field(ge=1, le=64)] = 32
     #: estimator = "kalman": shrink the prediction toward the plan where it is uncertain
     kalman_shrink: bool = True
 

@@ -3,7 +3,7 @@
 Runs ``seam-line`` (0.2 mm vibration along the normal, 1 kHz laser, 0.02 mm
 noise) for every laser latency and vibration frequency of the grid, with the
 estimator given (default: the scenario's default, the Kalman bank), plus the
-issue's two other targets (a 100 Hz laser; a two-tone vibration with drift),
+two other targets (a 100 Hz laser; a two-tone vibration with drift),
 and prints markdown tables (error, no-tracking error, ratio).
 
     PYTHONPATH=src .venv/bin/python bench/latency_grid.py [--estimator kalman|polynomial|hold] [--seam-mm 200]

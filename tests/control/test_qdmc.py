@@ -80,7 +80,7 @@ def test_no_active_constraint_equals_dmc():
 
 
 def test_move_limit_settles_where_clipping_oscillates():
-    """The issue's measurement: clipping the unconstrained move to |du| <= 0.01 rings; the QP settles."""
+    """The measured case: clipping the unconstrained move to |du| <= 0.01 rings; the QP settles."""
     a = second_order_mimo(N=150)
     P = M = 50
     target = np.array([0.1, -0.08, 0.08])

@@ -13,7 +13,7 @@ and the error's Mahalanobis norm ``e^T Cov^-1 e`` is chi-square with 6 degrees
 of freedom.  Each assertion uses the chi-square quantile at 1 - 1e-4, i.e. a
 correct implementation fails one (seed, check) in 10 000.
 
-For the brief's example (noise 0.2 mm, 20 points in a 0.5 m cube about 0.67 m
+For the documented example (noise 0.2 mm, 20 points in a 0.5 m cube about 0.67 m
 from the slave base) this gives, with the actual geometry, a 1-sigma error of
 about 0.31 mm in translation (the base origin lies outside the point cloud, so
 the rotation error's lever arm dominates) and 0.032 deg in rotation; the

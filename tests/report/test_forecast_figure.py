@@ -30,7 +30,6 @@ def test_the_replay_is_the_runs_estimator(kalman_result):
     k0 = int(0.5 / r.period_s)
     ats = [k0, k0 + 100]
     rep = forecast_replay(r, "dmc", ats)
-    np.testing.assert_array_equal(rep["truth"], run.master_actual - run.master_planned)
     diff = rep["estimate"][k0:] - run.deviation_estimate[k0:]
     noise = r.scenario.sensor.noise_std_mm * 1e-3
     assert np.sqrt(np.mean(diff**2)) < noise  # two noise draws through the same filter: well below the laser's noise

@@ -1,4 +1,4 @@
-"""The physics-plant presets (paper-dynamics, seam-line-dynamics): their golden files and the issue's targets, one run each."""
+"""The physics-plant presets (paper-dynamics, seam-line-dynamics): their golden files and their stated targets, one run each."""
 
 from __future__ import annotations
 

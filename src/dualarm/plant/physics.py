@@ -125,7 +125,7 @@ class PhysicsArm:
 
     # ------------------------------------------------------------ dynamics
     def mass_matrix(self, q) -> np.ndarray:
-        """Joint-space inertia M(q) (n, n), armature included."""
+        """Joint-space inertia M(q) (n, n) at ``q`` (rad or m per joint), in kg m^2 (kg for a prismatic joint), armature included."""
         s = self._scratch
         s.qpos[:] = np.asarray(q, dtype=float)
         mujoco.mj_fwdPosition(self.model, s)
@@ -143,7 +143,10 @@ class PhysicsArm:
         return s.qfrc_bias.copy()
 
     def feedforward(self, q, qd, qdd) -> np.ndarray:
-        """Inverse dynamics of a planned motion, rows (k, n): ``M qdd + c(q, qd) + B qd + kv qd`` (gravity: the drive's own)."""
+        """Inverse dynamics of a planned motion, rows (k, n): ``M qdd + c(q, qd) + B qd + kv qd`` in N m (gravity: the drive's own).
+
+        ``q`` rad, ``qd`` rad/s, ``qdd`` rad/s^2 per row (m, m/s, m/s^2 and N for a prismatic joint).
+        """
         q, qd, qdd = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (q, qd, qdd))
         out = np.empty_like(q)
         s, m = self._scratch, self.model

@@ -1,4 +1,4 @@
-"""Master paths in the task frame.  This issue's only path is the paper's (section 3)."""
+"""Master paths in the task frame: the paper's (section 3); seams live in task/seams."""
 
 from __future__ import annotations
 

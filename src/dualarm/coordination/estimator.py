@@ -399,4 +399,4 @@ class MasterEndEstimator:
 __all__ = ["MasterEndEstimator", "deviation_at_into", "estimator_state", "estimator_step"]
 
 # the kernels above call frames' kernels: a change there must recompile them
-drop_stale(estimator_step, __file__, ["coordination/frames.py", "coordination/kalman.py"])
+drop_stale(estimator_step, __file__, ["coordination/frames.py", "coordination/kalman.py", "coordination/sensor.py"])

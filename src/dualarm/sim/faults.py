@@ -365,4 +365,9 @@ __all__ = [
 ]
 
 # the kernel above calls the servo's and the kinematics' kernels: a change there must recompile it
-drop_stale(_lag_rate_kernel, __file__, ["robot/servo.py", "robot/_kin_fk.py"])
+drop_stale(
+    _lag_rate_kernel,
+    __file__,
+    ["robot/servo.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/_kin_kernels.py", "coordination/estimator.py",
+     "coordination/frames.py", "coordination/sensor.py", "coordination/supervisor.py"],
+)

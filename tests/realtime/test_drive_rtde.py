@@ -90,7 +90,7 @@ def test_drive_two_emulated_ur5_on_a_short_seam(ur_pair, short_seam, tmp_path):
     if loaded:
         warnings.warn(f"machine loaded (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores, CPU steal {100 * steal:.0f} %): "
                       f"deadline misses {100 * miss:.2f} %, RMS {rms:.4f} mm over RTDE vs {rms_ip:.4f} mm in-process; "
-                      "asserting 25 % and 10x, not the issue's 1 % and 2x", stacklevel=1)
+                      "asserting 25 % and 10x, not the required 1 % and 2x", stacklevel=1)
     assert miss < (0.25 if loaded else 0.01), rt
     assert rms < (10.0 if loaded else 2.0) * rms_ip, (rms, rms_ip)
 
@@ -113,9 +113,9 @@ def test_a_killed_emulator_is_a_protective_stop(ur_pair, tmp_path):
     assert m["status"] == "failed" and "protective stop" in m["error"]
     stop_s = rt["stopped_at_monotonic_s"] - killed_at  # from the kill to the arm still there stopped
     steal = rt["cpu_steal_fraction"] or 0.0
-    if _loaded() or steal > 0.05:  # the 100 ms is the loop's; a host that takes the CPUs adds its own
+    if _loaded() or steal > 0.05:  # the required 100 ms is the loop's; a host that takes the CPUs adds its own
         warnings.warn(f"machine loaded (load average {os.getloadavg()[0]:.1f}, CPU steal {100 * steal:.0f} %): protective stop "
-                      f"{1e3 * stop_s:.0f} ms after the kill; asserting 500 ms, not the issue's 100 ms", stacklevel=1)
+                      f"{1e3 * stop_s:.0f} ms after the kill; asserting 500 ms, not the required 100 ms", stacklevel=1)
     assert stop_s < (0.5 if _loaded() or steal > 0.05 else 0.1), rt
     assert 0.3 / 0.002 < rt["cycles"] < 2.0 / 0.002
     rows = (tmp_path / "out" / "timeseries.csv").read_text().count("\n") - 1

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
+import math
 import os
 from pathlib import Path
 
@@ -65,6 +67,22 @@ def realtime_priority(priority: int) -> str | None:
     return None
 
 
+def check_robot_address(url: str, which: str) -> None:
+    """Refuse a robot address that cannot be one (``--master`` / ``--slave``), before anything connects."""
+    from dualarm.realtime.ur import parse_address
+
+    if url == "inprocess":
+        return
+    if not url.startswith("rtde://"):
+        raise ConfigError(f"{url!r}: give rtde://HOST or inprocess", f"--{which}")
+    host = parse_address(url, f"--{which}")
+    if all(c.isdigit() or c == "." for c in host):
+        try:
+            ipaddress.ip_address(host)
+        except ValueError:
+            raise ConfigError(f"{url!r}: {host} is not an IPv4 address", f"--{which}") from None
+
+
 def _robot(url: str, which: str, servo, q0, stale_s: float):
     from dualarm.realtime.interface import InProcessRobot
     from dualarm.realtime.ur import URRobot, parse_address
@@ -90,12 +108,17 @@ def run(args) -> int:
         raise ConfigError(f"must be > 0 s, got {args.duration}", "--duration")
     if not args.approach_speed > 0:
         raise ConfigError(f"must be > 0 rad/s, got {args.approach_speed}", "--approach-speed")
+    if not (math.isfinite(args.stale_ms) and args.stale_ms >= 2e3 * RTDE_PERIOD_S):
+        raise ConfigError(f"must be a finite number >= {2e3 * RTDE_PERIOD_S:g} ms (two periods), got {args.stale_ms}", "--stale-ms")
+    if not 0 <= args.rt_priority <= 99:
+        raise ConfigError(f"must be 0 (none) to 99, got {args.rt_priority}", "--rt-priority")
     for which in ("master", "slave"):
-        url = getattr(args, which)
-        if url != "inprocess" and not url.startswith("rtde://"):
-            raise ConfigError(f"{url!r}: give rtde://HOST or inprocess", f"--{which}")
+        check_robot_address(getattr(args, which), which)
     sc = load_scenario(args.scenario)
     try:
+        if sc.sensor.rate_hz > 1.0 / RTDE_PERIOD_S:
+            raise ConfigError(f"drive runs at {1.0 / RTDE_PERIOD_S:.0f} Hz: the laser's rate ({sc.sensor.rate_hz:g} Hz) must not exceed it; "
+                              "set a lower sensor.rate_hz", "sensor.rate_hz")
         if sc.timing.period_s != RTDE_PERIOD_S:
             sc = sc.with_overrides({"timing.period_s": RTDE_PERIOD_S})
         controller = args.controller or sc.run.controllers[0]
@@ -113,6 +136,10 @@ def run(args) -> int:
         for r in robots:
             r.close()
         return err(str(exc), RobotConnectionLost.exit_code)
+    except BaseException:
+        for r in robots:
+            r.close()
+        raise
     master, slave = robots
     runner = RealTimeRunner(master, slave, RTDE_PERIOD_S, duration_s=args.duration, approach_speed_rad_s=args.approach_speed,
                             sync=args.sync, on_start=None if args.quiet else lambda: print(

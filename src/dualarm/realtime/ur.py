@@ -29,13 +29,13 @@ import numpy as np
 from dualarm.realtime.interface import RobotLost
 
 
-def parse_address(url: str) -> str:
-    """The host of ``rtde://HOST`` (or a bare HOST)."""
+def parse_address(url: str, field: str = "robot address") -> str:
+    """The host of ``rtde://HOST`` (or a bare HOST); a ConfigError naming ``field`` when there is none."""
     host = url.removeprefix("rtde://")
     if not host or "/" in host or ":" in host:
         from dualarm.errors import ConfigError
 
-        raise ConfigError(f"{url!r}: give rtde://HOST (ur_rtde takes no port: run a second emulator on 127.0.0.2)", "robot address")
+        raise ConfigError(f"{url!r}: give rtde://HOST (ur_rtde takes no port: run a second emulator on 127.0.0.2)", field)
     return host
 
 

@@ -63,10 +63,16 @@ class URRobot:
         self.last_age_s = 0.0
         self.lost: str | None = None
         self.closed = False
+        self.recv = None
         try:
             self.recv = rtde_receive.RTDEReceiveInterface(host, 1.0 / period_s)
             self.ctrl = rtde_control.RTDEControlInterface(host, 1.0 / period_s)
         except RuntimeError as exc:
+            if self.recv is not None:  # the state stream connected, the control interface did not: let go of it
+                try:
+                    self.recv.disconnect()
+                except RuntimeError:
+                    pass
             raise RobotLost(f"{self.name}: could not connect to the UR controller at {host} ({' '.join(str(exc).split())})") from None
         self._stamp = -1.0
         self._stamp_at = time.monotonic()

@@ -1,4 +1,4 @@
-"""``dualarm drive``'s arguments: refused with one line naming the option and exit 2, before anything connects."""
+"""``dualarm drive`` and ``emulate-robot`` arguments: refused with one line naming the option and exit 2, before anything connects or listens."""
 
 from __future__ import annotations
 
@@ -33,3 +33,17 @@ def test_a_laser_faster_than_the_interface_is_named(tmp_path, capsys):
     rc = main(["drive", "paper", *GOOD, "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "sensor.rate_hz" in err[0] and "500 Hz" in err[0], err
+
+
+@pytest.mark.parametrize(
+    "args, option, text",
+    [
+        (["--scenario", "seam-line", "--model", "UR10"], "--model", "from --scenario"),
+        (["--scenario", "seam-line", "--home-deg", "0,0,0,0,0,0"], "--home-deg", "from --scenario"),
+        (["--model", "XYZ", "--home-deg", "0,0,0,0,0,0"], "--model", "unknown model"),
+    ],
+)
+def test_emulator_options_that_contradict_each_other_are_refused(capsys, args, option, text):
+    rc = main(["emulate-robot", "--host", "127.0.0.9", *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and option in err[0] and text in err[0], err

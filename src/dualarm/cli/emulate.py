@@ -25,15 +25,15 @@ def add_parser(sub) -> None:
             "loopback address (127.0.0.2). Stops on Ctrl-C or SIGTERM. Exit codes: 0 stopped; 2 bad input (nothing served)."
         ),
     )
-    e.add_argument("--model", default="UR5", help="the arm's model (default UR5; any model name of the scenario schema)")
+    e.add_argument("--model", default=None, help="the arm's model (default UR5; any model name of the scenario schema; not with --scenario)")
     e.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    e.add_argument("--plant", choices=PLANTS, default="kinematic",
-                   help="the joints: kinematic servos (default), or the physics plant (MuJoCo rigid-body dynamics under PD drives with gravity "
+    e.add_argument("--plant", choices=PLANTS, default=None,
+                   help="the joints: kinematic servos (default; with --scenario its [plant] kind), or the physics plant (MuJoCo rigid-body dynamics under PD drives with gravity "
                    "compensation, [plant] of --scenario)")
     e.add_argument("--allow-remote", action="store_true", help="allow an address that is not loopback (no authentication!)")
     e.add_argument("--scenario", help="start where this scenario's arm starts, with its servo settings and model")
     e.add_argument("--arm", choices=("master", "slave"), default="slave", help="which arm of --scenario (default slave)")
-    e.add_argument("--home-deg", help="start posture, six comma-separated angles (deg); default the model's home posture")
+    e.add_argument("--home-deg", help="start posture, six comma-separated angles (deg); default the model's home posture; not with --scenario")
     e.add_argument("--rt-priority", type=int, default=30, help="SCHED_FIFO priority of the stepping thread (0: none; default 30)")
     e.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
@@ -41,6 +41,8 @@ def add_parser(sub) -> None:
 def _start_posture(args):
     from dualarm.robot.models import HOME_POSTURES_DEG, MODEL_NAMES
 
+    if args.model not in MODEL_NAMES:
+        raise ConfigError(f"unknown model {args.model!r}; one of {', '.join(MODEL_NAMES)}", "--model")
     if args.home_deg is not None:
         try:
             q = [math.radians(float(v)) for v in args.home_deg.split(",")]
@@ -49,8 +51,6 @@ def _start_posture(args):
         if len(q) != 6 or not all(math.isfinite(v) for v in q):
             raise ConfigError(f"must be six finite comma-separated numbers (deg), got {args.home_deg!r}", "--home-deg")
         return q
-    if args.model not in MODEL_NAMES:
-        raise ConfigError(f"unknown model {args.model!r}; one of {', '.join(MODEL_NAMES)}", "--model")
     return [math.radians(v) for v in HOME_POSTURES_DEG[args.model]]
 
 
@@ -69,16 +69,27 @@ def build(args):
     from dualarm.robot.servo import JointServo
 
     if args.scenario is not None:
+        for given, option in ((args.model, "--model"), (args.home_deg, "--home-deg")):
+            if given is not None:
+                raise ConfigError("the arm's model and start come from --scenario: give one or the other", option)
+    else:
+        args.model = args.model or "UR5"
+        args.plant = args.plant or "kinematic"
+    if args.scenario is not None:
         from dualarm import load_scenario
         from dualarm.sim.cell import build_cell
 
         sc = load_scenario(args.scenario)
-        cell = build_cell(sc.with_overrides({"timing.period_s": PERIOD_S}))
+        overrides = {"timing.period_s": PERIOD_S}
+        if sc.sensor.rate_hz > 1.0 / PERIOD_S:  # the emulated arm has no laser: only the control rate matters
+            overrides["sensor.rate_hz"] = 1.0 / PERIOD_S
+        cell = build_cell(sc.with_overrides(overrides))
         arm = cell.master if args.arm == "master" else cell.slave
         q0 = cell.q_master_plan[0] if args.arm == "master" else cell.q_slave_home
         s = sc.servo
         servo = JointServo(6, s.natural_frequency_hz, s.damping, PERIOD_S, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
-        model = getattr(sc, args.arm).model or args.model
+        model = getattr(sc, args.arm).model or "custom"
+        args.plant = args.plant or sc.plant.kind
         if args.plant == "mujoco":
             from dualarm.sim.physics_stage import physics_arm
 

@@ -72,12 +72,11 @@ def test_report_plays_scrubs_and_draws(browser, short_run_dir, tmp_path):
     assert page.evaluate("dualarmReport.time()") == 0.0
     xyz0 = _slave_xyz(page)
 
-    # play: the animation's time and the slave arm's coordinates advance, the cursor follows.  At 1/100 of real
-    # time (an option added here): 40 s of playback, so that on a loaded machine the pause's click cannot arrive
-    # after the animation has ended (a click then would start it again from 0)
-    page.evaluate("(() => { const s = document.getElementById('speed'); const o = document.createElement('option'); "
-                  "o.value = '0.01'; o.textContent = '0.01x'; s.appendChild(o); s.value = '0.01'; "
-                  "s.dispatchEvent(new Event('change')); })()")
+    # play: the animation's time and the slave arm's coordinates advance, the cursor follows.  At the slowest
+    # speed, 1/100 of real time (40 s of playback for this 0.4 s run), so that on a loaded machine the pause's
+    # click cannot arrive after the animation has ended (a click then would start it again from 0)
+    page.select_option("#speed", "0.01")
+    assert page.evaluate("document.getElementById('speed').value") == "0.01"
     page.click("#play")
     _wait_until(page, "dualarmReport.frame() >= 2", timeout_s=30.0)
     page.click("#play")  # pause

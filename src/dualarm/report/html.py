@@ -180,7 +180,7 @@ def run_report_html(path, cell=None) -> str:
     n_frames = len(frames)
     duration = float(run.t[-1] - run.t[0]) if len(run.t) else 0.0
     speeds = "".join(f'<option value="{v}"{" selected" if v == _default_speed(duration) else ""}>{v}\u00d7</option>'
-                     for v in (0.05, 0.1, 0.25, 0.5, 1, 2))
+                     for v in (0.01, 0.05, 0.1, 0.25, 0.5, 1, 2))
     plots_html = "".join(f'<div class="card"><div id="{esc(p["id"])}" class="plot"></div></div>' for p in plots)
     main = (
         '<main><section>'

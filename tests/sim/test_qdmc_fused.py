@@ -19,15 +19,22 @@ def both():
 
 
 def test_fused_qdmc_equals_stepwise(both):
-    """Every recorded array bit for bit, the predictions and snapshots too; the QP's statistics alike."""
+    """Every recorded array to 1e-12 (m, rad), the predictions and snapshots too; the QP's path (iterations, solves) identical.
+
+    Not bit for bit, unlike DMC and PID: the QP kernels are compiled with fastmath's reassociation and contraction
+    (``control/_qp_factor._FM``), and whether LLVM inlines them into the fused loop depends on whether numba
+    compiled them in the same process or loaded them from its cache, which moves the last bit (measured 7.8e-16
+    with a warm cache, 0 on a fresh one).
+    """
     _, res = both
+    tol = {"rtol": 0.0, "atol": 1e-12}
     for c in CONTROLLERS:
         a, b = res["fused"].runs[c], res["stepwise"].runs[c]
         for f in ("actual", "command_full", "q_slave", "q_slave_command", "predicted", "orientation_error_rad"):
-            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f"{c}: {f}")
+            np.testing.assert_allclose(getattr(a, f), getattr(b, f), err_msg=f"{c}: {f}", **tol)
         assert a.prediction_snapshots.keys() == b.prediction_snapshots.keys() and len(a.prediction_snapshots) == 20
         for k in a.prediction_snapshots:
-            np.testing.assert_array_equal(a.prediction_snapshots[k], b.prediction_snapshots[k])
+            np.testing.assert_allclose(a.prediction_snapshots[k], b.prediction_snapshots[k], **tol)
         assert a.controller_stats == b.controller_stats
         st = a.controller_stats
         assert st["qp_solver"] == "dual" and st["qp_fallbacks"] == 0 and st["qp_solves"] == 2000

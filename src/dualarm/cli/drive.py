@@ -67,12 +67,12 @@ def realtime_priority(priority: int) -> str | None:
     return None
 
 
-def check_robot_address(url: str, which: str) -> None:
-    """Refuse a robot address that cannot be one (``--master`` / ``--slave``), before anything connects."""
+def check_robot_address(url: str, which: str) -> str:
+    """The host of a robot address (``inprocess`` as it is); one that cannot be one (``--master`` / ``--slave``) refused."""
     from dualarm.realtime.ur import parse_address
 
     if url == "inprocess":
-        return
+        return url
     if not url.startswith("rtde://"):
         raise ConfigError(f"{url!r}: give rtde://HOST or inprocess", f"--{which}")
     host = parse_address(url, f"--{which}")
@@ -81,17 +81,17 @@ def check_robot_address(url: str, which: str) -> None:
             ipaddress.ip_address(host)
         except ValueError:
             raise ConfigError(f"{url!r}: {host} is not an IPv4 address", f"--{which}") from None
+    return host
 
 
-def _robot(url: str, which: str, servo, q0, stale_s: float):
+def _robot(host: str, which: str, servo, q0, stale_s: float):
+    """The robot at ``host`` (from :func:`check_robot_address`), or the in-process plant for ``inprocess``."""
     from dualarm.realtime.interface import InProcessRobot
-    from dualarm.realtime.ur import URRobot, parse_address
+    from dualarm.realtime.ur import URRobot
 
-    if url == "inprocess":
+    if host == "inprocess":
         return InProcessRobot(servo, q0)
-    if not url.startswith("rtde://"):
-        raise ConfigError(f"{url!r}: give rtde://HOST or inprocess", f"--{which}")
-    return URRobot(parse_address(url), RTDE_PERIOD_S, stale_s=stale_s, name=which)
+    return URRobot(host, RTDE_PERIOD_S, stale_s=stale_s, name=which)
 
 
 def run(args) -> int:
@@ -112,8 +112,7 @@ def run(args) -> int:
         raise ConfigError(f"must be a finite number >= {2e3 * RTDE_PERIOD_S:g} ms (two periods), got {args.stale_ms}", "--stale-ms")
     if not 0 <= args.rt_priority <= 99:
         raise ConfigError(f"must be 0 (none) to 99, got {args.rt_priority}", "--rt-priority")
-    for which in ("master", "slave"):
-        check_robot_address(getattr(args, which), which)
+    hosts = {which: check_robot_address(getattr(args, which), which) for which in ("master", "slave")}
     sc = load_scenario(args.scenario)
     try:
         if sc.sensor.rate_hz > 1.0 / RTDE_PERIOD_S:
@@ -131,14 +130,12 @@ def run(args) -> int:
     robots = []
     try:
         for which, q0 in (("master", cell.q_master_plan[0]), ("slave", cell.q_slave_home)):
-            robots.append(_robot(getattr(args, which), which, cell.servo(), q0, args.stale_ms * 1e-3))
-    except RobotLost as exc:
+            robots.append(_robot(hosts[which], which, cell.servo(), q0, args.stale_ms * 1e-3))
+    except BaseException as exc:  # let go of the robots already connected, whatever stopped the others
         for r in robots:
             r.close()
-        return err(str(exc), RobotConnectionLost.exit_code)
-    except BaseException:
-        for r in robots:
-            r.close()
+        if isinstance(exc, RobotLost):
+            return err(str(exc), RobotConnectionLost.exit_code)
         raise
     master, slave = robots
     runner = RealTimeRunner(master, slave, RTDE_PERIOD_S, duration_s=args.duration, approach_speed_rad_s=args.approach_speed,

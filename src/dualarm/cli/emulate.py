@@ -88,7 +88,7 @@ def build(args):
         q0 = cell.q_master_plan[0] if args.arm == "master" else cell.q_slave_home
         s = sc.servo
         servo = JointServo(6, s.natural_frequency_hz, s.damping, PERIOD_S, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
-        model = getattr(sc, args.arm).model or "custom"
+        model = getattr(sc, args.arm).model
         args.plant = args.plant or sc.plant.kind
         if args.plant == "mujoco":
             from dualarm.sim.physics_stage import physics_arm

@@ -42,6 +42,7 @@ def _check_cell(cell):
     np.testing.assert_allclose(T_mb_sb[:3, 3], pl["master_base_to_slave_base"]["xyz_m"], atol=1e-6)
     assert abs(pl["master_base_to_slave_base"]["rpy_deg"][0]) < 1e-9 and abs(pl["master_base_to_slave_base"]["rpy_deg"][1]) < 1e-9
     assert np.linalg.norm(T_mb_sb[:2, 3]) >= MIN_BASE_DISTANCE_M
+    assert T_mb_sb[2, 3] >= 0.0, "the slave's base is never sunk below the master's floor"
     # both tools at the path's start: the slave's tool at its start posture is the desired start pose
     T0 = cell.slave.fk(cell.q_slave_home)
     T_des0 = cell.master_plan[0] @ cell.T_me_st_path[0] if cell.seam_s_m is not None else None

@@ -1,7 +1,7 @@
 """Automatic placement of the slave's base (``frames.placement = "auto"``).
 
-The slave stands upright on the master's floor plane (or raised so that its
-home tool height matches the target's), facing the master across the path's
+The slave stands upright on the master's floor plane (or raised on a pedestal
+so that its home tool height matches a higher target's; never below the floor), facing the master across the path's
 start: with its home posture, its tool sits at the start pose's position,
 the base behind the torch (opposite the direction the torch points).  Around
 that nominal placement a small deterministic grid varies the bearing of the
@@ -116,9 +116,10 @@ def _candidates(start_mb: np.ndarray, home_tool: np.ndarray):
         u = _unit(_horizontal(p0), [1.0, 0.0, 0.0])
     rho = float(np.linalg.norm(home_tool[:2, 3]))
     th_home = math.atan2(home_tool[1, 3], home_tool[0, 3])
-    # the base on the master's floor, and (if that differs) at the height that puts the home tool at the start's
+    # the base on the master's floor, and (if the start is higher than the home tool) raised on a pedestal to the
+    # height that puts the home tool at the start's; never sunk below the floor
     dz = float(p0[2] - home_tool[2, 3])
-    heights = [dz, 0.0] if abs(dz) > 0.05 else [0.0]
+    heights = [dz, 0.0] if dz > 0.05 else [0.0]
     for dz in heights:
         for beta in BEARINGS_DEG:
             c, s = math.cos(math.radians(beta)), math.sin(math.radians(beta))

@@ -79,6 +79,9 @@ CASES = {
         {"sensor": {"rate_hz": 500.0, "latency_ms": 6.0, "dropout_probability": 0.2, "noise_std_mm": 0.05,
                     "deviation_filter_hz": 15.0, "deviation_filter_order": 1, "compensate_latency": False}},
     ),
+    # multi-rate: the controller at 2 ms, both plants at 0.5 ms (the command held), a 50 Hz laser 10 ms late
+    "multirate": ("paper", 300, ["dmc", "pid"], {"timing": {"period_s": 0.002}, "plant": {"period_s": 0.0005},
+                                               "sensor": {"rate_hz": 50.0, "latency_ms": 10.0}}),
     # a torch whose orientation swings: pose DMC and orientation noise
     "orientation": ("paper-orientation", 700, ["dmc:pose", "pid"], {"sensor": {"orientation_noise_std_deg": 0.02}}),
 }

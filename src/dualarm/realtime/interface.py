@@ -20,7 +20,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from dualarm.robot.servo import servo_step
+from dualarm.robot.servo import servo_period
 
 
 class RobotLost(ConnectionError):
@@ -39,7 +39,7 @@ class RobotInterface(Protocol):
 
 
 class KinematicJoints:
-    """Six joint servos at period ``period_s`` (:func:`~dualarm.robot.servo.servo_step`): ``reset(q)``, ``step(q_target)``, ``q``, ``qd``.
+    """Six joint servos, one command period ``period_s`` a step (:func:`~dualarm.robot.servo.servo_period`): ``reset(q)``, ``step(q_target)``, ``q``, ``qd``.
 
     ``servo`` is a :class:`~dualarm.robot.servo.JointServo` (its constants are used, not its state).
     """
@@ -49,6 +49,7 @@ class KinematicJoints:
         self.vmax = np.ascontiguousarray(servo.max_velocity, dtype=float)
         self.amax = np.ascontiguousarray(servo.max_acceleration, dtype=float)
         self.period_s = servo.period_s
+        self.plant_period_s, self.substeps = servo.plant_period_s, servo.substeps  # plant periods per step, the target held
         self.q = np.array(q0, dtype=float)
         self.qd = np.zeros_like(self.q)
         self._limited = np.zeros(self.q.shape[0], dtype=np.bool_)
@@ -58,8 +59,8 @@ class KinematicJoints:
         self.qd[:] = 0.0
 
     def step(self, q_target) -> None:
-        servo_step(self.q, self.qd, np.ascontiguousarray(q_target, dtype=float), self.phi, self.gam, self.vmax, self.amax,
-                   self.period_s, self._limited)
+        servo_period(self.q, self.qd, np.ascontiguousarray(q_target, dtype=float), self.phi, self.gam, self.vmax, self.amax,
+                     self.plant_period_s, self.substeps, self._limited)
 
 
 class InProcessRobot:

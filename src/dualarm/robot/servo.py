@@ -8,7 +8,9 @@ and the joint integrates with the clipped value (trapezoidal position update).
 
 One implementation: :func:`servo_step`, a compiled kernel on plain arrays,
 is what :class:`JointServo` calls and what the closed loop
-(:mod:`dualarm.sim.loop`) calls for both arms.
+(:mod:`dualarm.sim.loop`) calls for both arms; :func:`servo_period` runs it
+several plant periods per command period (the multi-rate plant,
+``[plant] period_s`` finer than the control period).
 """
 
 from __future__ import annotations
@@ -71,6 +73,35 @@ def servo_step(q, qd, u, phi, gam, vmax, amax, T, limited):  # pragma: no cover 
         qd[i] = vn
 
 
+@njit(cache=True, nogil=True)
+def servo_period(q, qd, u, phi, gam, vmax, amax, T_plant, substeps, limited):  # pragma: no cover - compiled
+    """One command period of every joint as ``substeps`` plant periods ``T_plant`` (s), the command ``u`` (rad) held.
+
+    The multi-rate plant: ``phi``, ``gam`` are the discretisation at the
+    plant period, each plant period is :func:`servo_step`'s (the exact step,
+    or the clipped one at a limit), and ``limited[i]`` is True when joint i
+    hit a limit in any of them.  One plant period (``substeps = 1``) is
+    :func:`servo_step` itself, operation for operation.
+    """
+    for i in range(q.shape[0]):
+        qi, vi = q[i], qd[i]
+        hit = False
+        for _ in range(substeps):
+            qn = phi[i, 0, 0] * qi + phi[i, 0, 1] * vi + gam[i, 0] * u[i]
+            vn = phi[i, 1, 0] * qi + phi[i, 1, 1] * vi + gam[i, 1] * u[i]
+            acc = (vn - vi) / T_plant
+            if abs(acc) > amax[i] or abs(vn) > vmax[i]:
+                a = min(max(acc, -amax[i]), amax[i])
+                v = min(max(vi + a * T_plant, -vmax[i]), vmax[i])
+                qn = qi + 0.5 * (vi + v) * T_plant
+                vn = v
+                hit = True
+            qi, vi = qn, vn
+        limited[i] = hit
+        q[i] = qi
+        qd[i] = vi
+
+
 class JointServo:
     """Position servos of an n-joint arm (a face over :func:`servo_step` that owns the joint state).
 
@@ -79,9 +110,13 @@ class JointServo:
     n: number of joints.
     natural_frequency_hz: loop natural frequency (Hz), scalar or per joint.
     damping: damping ratio, scalar or per joint.
-    period_s: control period (s).
+    period_s: command period (s): the controller's, one :meth:`step` each.
     max_velocity_rad_s, max_acceleration_rad_s2: limits (scalar or per joint;
         ``inf`` disables).
+    substeps: plant periods per command period (``[plant] period_s``): the
+        joints advance at ``period_s / substeps`` (:attr:`plant_period_s`),
+        the command held over the command period (zero-order hold, as a
+        robot's servo interface holds it); 1 = the servo at ``period_s``.
 
     ``q`` (rad), ``qd`` (rad/s) and ``limited`` (which joints hit a limit in
     the last step) are copies of the state.
@@ -95,9 +130,12 @@ class JointServo:
         period_s: float,
         max_velocity_rad_s=np.inf,
         max_acceleration_rad_s2=np.inf,
+        substeps: int = 1,
     ):
         if not (np.isfinite(period_s) and period_s > 0):
             raise ConfigError(f"must be > 0, got {period_s}", "period_s")
+        if int(substeps) != substeps or substeps < 1:
+            raise ConfigError(f"must be a whole number >= 1, got {substeps}", "substeps")
         fn = np.broadcast_to(np.asarray(natural_frequency_hz, dtype=float), (n,)).copy()
         z = np.broadcast_to(np.asarray(damping, dtype=float), (n,)).copy()
         vmax = np.broadcast_to(np.asarray(max_velocity_rad_s, dtype=float), (n,)).copy()
@@ -109,11 +147,14 @@ class JointServo:
             raise ConfigError("must be finite", "natural_frequency_hz")
         self.n = n
         self.period_s = float(period_s)
+        self.substeps = int(substeps)
+        #: the joints' own period (s): ``period_s / substeps``
+        self.plant_period_s = self.period_s / self.substeps if self.substeps > 1 else self.period_s
         self.natural_frequency_hz = fn
         self.damping = z
         self.max_velocity = vmax
         self.max_acceleration = amax
-        phis, gams = zip(*(servo_discretisation(2 * np.pi * f, zz, period_s) for f, zz in zip(fn, z)))
+        phis, gams = zip(*(servo_discretisation(2 * np.pi * f, zz, self.plant_period_s) for f, zz in zip(fn, z)))
         #: the kernel's constants: Phi (n, 2, 2) and Gamma (n, 2)
         self.phi = np.ascontiguousarray(phis, dtype=float)
         self.gamma = np.ascontiguousarray(gams, dtype=float)
@@ -143,10 +184,14 @@ class JointServo:
         self._limited = np.zeros(self.n, dtype=bool)
 
     def step(self, q_cmd) -> np.ndarray:
-        """Advance one period with command ``q_cmd`` (rad); returns the new joint angles."""
+        """Advance one command period with command ``q_cmd`` (rad) held (``substeps`` plant periods); returns the new joint angles."""
         u = np.ascontiguousarray(q_cmd, dtype=float).reshape(self.n)
-        servo_step(self._q, self._qd, u, self.phi, self.gamma, self.max_velocity, self.max_acceleration, self.period_s, self._limited)
+        if self.substeps == 1:
+            servo_step(self._q, self._qd, u, self.phi, self.gamma, self.max_velocity, self.max_acceleration, self.period_s, self._limited)
+        else:
+            servo_period(self._q, self._qd, u, self.phi, self.gamma, self.max_velocity, self.max_acceleration, self.plant_period_s,
+                         self.substeps, self._limited)
         return self._q.copy()
 
 
-__all__ = ["JointServo", "servo_discretisation", "servo_step"]
+__all__ = ["JointServo", "servo_discretisation", "servo_period", "servo_step"]

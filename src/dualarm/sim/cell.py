@@ -63,8 +63,10 @@ class Cell:
     placement: dict | None = None
 
     def servo(self) -> JointServo:
+        """The joint servos of either arm: one :meth:`~JointServo.step` per control period, ``scenario.plant_periods`` plant periods each."""
         s = self.scenario.servo
-        return JointServo(6, s.natural_frequency_hz, s.damping, self.period_s, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
+        return JointServo(6, s.natural_frequency_hz, s.damping, self.period_s, s.max_velocity_rad_s, s.max_acceleration_rad_s2,
+                          substeps=self.scenario.plant_periods)
 
     @property
     def physics(self) -> bool:

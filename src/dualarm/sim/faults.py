@@ -40,7 +40,7 @@ from dualarm.coordination.supervisor import (
 )
 from dualarm.errors import ConfigError
 from dualarm.robot._kin_fk import fk_into
-from dualarm.robot.servo import servo_step
+from dualarm.robot.servo import servo_period
 
 #: the seed stream of the outliers' draws (added to the scenario's seed)
 OUTLIER_SEED = 4099
@@ -167,8 +167,11 @@ def faulted_cell(cell):
 
 
 @njit(cache=True, nogil=True)
-def _lag_rate_kernel(consts, jtype, q0, q_ff, phi, gam, vmax, amax, T, p_plan, window, rate, out):  # pragma: no cover - compiled
-    """out (n, 3) <- the trailing ``window``-sample maximum of |d/dt (p_nominal - p_plan)| per axis (m/s); ``rate`` (n, 3) scratch."""
+def _lag_rate_kernel(consts, jtype, q0, q_ff, phi, gam, vmax, amax, T, T_p, n_p, p_plan, window, rate, out):  # pragma: no cover - compiled
+    """out (n, 3) <- the trailing ``window``-sample maximum of |d/dt (p_nominal - p_plan)| per axis (m/s); ``rate`` (n, 3) scratch.
+
+    The servos run ``n_p`` plant periods ``T_p`` (s) per sample ``T`` (s), as the loop runs them.
+    """
     n = out.shape[0]
     q = q0.copy()
     qd = np.zeros(q.shape[0])
@@ -181,7 +184,7 @@ def _lag_rate_kernel(consts, jtype, q0, q_ff, phi, gam, vmax, amax, T, p_plan, w
             e = T4[c, 3] - p_plan[k, c]
             rate[k, c] = abs(e - prev[c]) / T if k > 0 else 0.0
             prev[c] = e
-        servo_step(q, qd, q_ff[k], phi, gam, vmax, amax, T, lim)
+        servo_period(q, qd, q_ff[k], phi, gam, vmax, amax, T_p, n_p, lim)
     for k in range(n):
         for c in range(3):
             m = 0.0
@@ -211,7 +214,7 @@ def plan_transient_rate(cell) -> np.ndarray:
     out = np.zeros((n, 3))
     _lag_rate_kernel(consts, jtype, c(cell.q_master_plan[0], dtype=float), c(cell.master_feedforward(), dtype=float), servo.phi,
                      servo.gamma, c(servo.max_velocity, dtype=float), c(servo.max_acceleration, dtype=float), T,
-                     c(cell.master_plan[:, :3, 3]), max(1, round(TRANSIENT_WINDOW_S / T)), np.zeros((n, 3)), out)
+                     servo.plant_period_s, servo.substeps, c(cell.master_plan[:, :3, 3]), max(1, round(TRANSIENT_WINDOW_S / T)), np.zeros((n, 3)), out)
     return out
 
 

@@ -15,7 +15,8 @@ the controller
     the next sample, open loop), the slave's IK, both arms' joint servos.
 
 Every stage is the stage's own kernel: the servo
-(:func:`dualarm.robot.servo.servo_step`), the laser
+(:func:`dualarm.robot.servo.servo_period`: ``[plant] period_s`` finer than
+T is several plant periods per sample, the command held), the laser
 (:func:`dualarm.coordination.sensor.laser_frame`), the estimator
 (:func:`dualarm.coordination.estimator.estimator_step`), the frames
 (:mod:`dualarm.coordination.frames`), the kinematics
@@ -68,7 +69,7 @@ from dualarm.coordination.supervisor import (  # noqa: F401 - the supervisor reg
 from dualarm.robot._command_check import CHECK_OK, command_check
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into
 from dualarm.plant._mj_kernel import arm_period
-from dualarm.robot.servo import servo_step
+from dualarm.robot.servo import servo_period
 from dualarm.sim._qdmc_fused import qdmc_fused_step, qdmc_record
 from dualarm.sim.loop_data import (  # noqa: F401 - the run's data, importable from here as before
     _CLOCK_MONOTONIC, BAD_MEASUREMENT, BAD_SHAPE, DMC_KIND, IK_FAILED, IK_ITERATIONS, IK_TOL, OK, PID_KIND, QDMC_KIND, STOPPED, Plan, Record, State,
@@ -220,7 +221,6 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
 def actuate(k, pl, st, rc):  # pragma: no cover - compiled
     """Sample k from the command st.u on: the commanded pose, the slave's IK, both arms' servos; returns OK or IK_FAILED."""
     pose = pl.cfg_i[3] != 0
-    T = pl.cfg_f[0]
     Tw, R0 = pl.T_w_task, pl.R0
     u, T_cmd, R_a, R_b, v3, fail, q_s, q_new = st.u, st.T_cmd, st.R_a, st.R_b, st.v3, st.fail, st.q_s, st.q_new
     phi, gam, vmax, amax, limited = pl.phi, pl.gam, pl.vmax, pl.amax, st.limited
@@ -264,8 +264,9 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
     if pl.cfg_i[5] != 0:  # the physics plant: both arms in MuJoCo
         _physics(k, pl, st, rc, q_new)
         return OK
-    servo_step(q_s, st.qd_s, q_new, phi, gam, vmax, amax, T, limited)
-    servo_step(st.q_m, st.qd_m, pl.q_ff[k], phi, gam, vmax, amax, T, limited)
+    n_p, T_p = pl.cfg_i[6], pl.cfg_f[3]  # the plant's periods in this one, the command held over them
+    servo_period(q_s, st.qd_s, q_new, phi, gam, vmax, amax, T_p, n_p, limited)
+    servo_period(st.q_m, st.qd_m, pl.q_ff[k], phi, gam, vmax, amax, T_p, n_p, limited)
     return OK
 
 
@@ -278,7 +279,7 @@ def _brake(k, pl, st, rc):  # pragma: no cover - compiled
     if pl.cfg_i[5] != 0:  # the physics plant: the braked posture is the slave's set-point
         _physics(k, pl, st, rc, rc.q_s_cmd[k])
     else:
-        servo_step(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[0], st.limited)
+        servo_period(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[3], pl.cfg_i[6], st.limited)
     return OK
 
 

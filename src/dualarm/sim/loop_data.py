@@ -46,8 +46,8 @@ Plan = namedtuple(
         "T_w_task", "R0", "mount",  # task frame, the tool's home orientation, the sensor on the tool
         "noise", "rot_noise", "drop", "fault",  # the laser's draws by acquisition, its faults by sample
         "est_cfg",  # the estimator's settings (MasterEndEstimator.settings)
-        "cfg_i",  # [every, latency_samples, P, pose (0/1), supervised (0/1), physics plant (0/1)]
-        "cfg_f",  # [period_s, max_range_m, orientation_noise_std_rad]
+        "cfg_i",  # [every, latency_samples, P, pose (0/1), supervised (0/1), physics plant (0/1), plant periods per control period]
+        "cfg_f",  # [period_s, max_range_m, orientation_noise_std_rad, the plant's period_s]
         # the supervisor region: the laser's fault modes by sample, latency by acquisition (samples), the supervisor's settings,
         # the gate's plan transient rate by sample (n, 3) m/s
         "laser_mode", "lat_acq", "sup_cfg", "sup_tr",
@@ -200,8 +200,8 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
         c(noise), c(rot_noise), c(drop), c(fault_off, dtype=float),
         c(estimator.settings),
         np.array([sensor.every, sensor.latency_samples, P, 1 if pose else 0, 0 if faults is None else 1,
-                  1 if cell.scenario.plant.kind == "mujoco" else 0], dtype=np.int64),
-        np.array([T, cfg.max_range_m, cfg.orientation_noise_std_rad], dtype=float),
+                  1 if cell.scenario.plant.kind == "mujoco" else 0, servo.substeps], dtype=np.int64),
+        np.array([T, cfg.max_range_m, cfg.orientation_noise_std_rad, servo.plant_period_s], dtype=float),
         c(mode, dtype=np.int64), c(lat_acq, dtype=np.int64), c(sup_cfg, dtype=float), c(tr, dtype=float),
         *ph_plan,
     )

@@ -16,8 +16,14 @@ from __future__ import annotations
 import numpy as np
 
 
-def physics_arm(cell, which: str, q_home):
-    """A :class:`~dualarm.plant.physics.PhysicsArm` of the cell's ``"slave"`` or ``"master"``, gains at ``q_home``."""
+def physics_arm(cell, which: str, q_home, period: str = "control"):
+    """A :class:`~dualarm.plant.physics.PhysicsArm` of the cell's ``"slave"`` or ``"master"``, gains at ``q_home``.
+
+    ``period = "control"``: one :meth:`~dualarm.plant.physics.PhysicsArm.step` per control period, which is
+    ``scenario.plant_periods`` plant periods of ``plant.substeps`` physics steps each (the set-point held over
+    them all, so this is the plant period's arm stepped that many times, step for step); ``"plant"``: one step
+    per plant period (an emulated robot's own stepping).
+    """
     from dualarm.plant.physics import PhysicsArm
     from dualarm.robot.dynamics import arm_dynamics
 
@@ -25,8 +31,10 @@ def physics_arm(cell, which: str, q_home):
     p = sc.plant
     arm = cell.slave if which == "slave" else cell.master
     spec = sc.slave.dynamics if which == "slave" else sc.master.dynamics
+    per = sc.plant_periods if period == "control" else 1
     return PhysicsArm(
-        arm_dynamics(arm, spec), cell.period_s, q_home, substeps=p.substeps, integrator=p.integrator,
+        arm_dynamics(arm, spec), cell.period_s if period == "control" else sc.plant_period_s, q_home, substeps=p.substeps * per,
+        integrator=p.integrator,
         bandwidth_hz=p.bandwidth_hz if p.bandwidth_hz is not None else sc.servo.natural_frequency_hz,
         damping=p.damping if p.damping is not None else sc.servo.damping, friction=p.friction, drive=p.drive,
     )

@@ -37,6 +37,9 @@ from dualarm.task.schema_control import (  # noqa: F401
 )
 from dualarm.task.schema_paths import PaperPath, SeamPath, TimingSpec  # noqa: F401
 from dualarm.task.schema_plant import DynamicsSpec, PlantSpec  # noqa: F401
+
+#: the most plant periods per control period (``timing.period_s / plant.period_s``)
+MAX_PLANT_PERIODS = 100
 from dualarm.task.schema_sensing import (  # noqa: F401
     _FAULT_REQUIRED,
     FAULT_KEYS,
@@ -85,6 +88,15 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _sensor_rate(self):
+        T, Tp = self.timing.period_s, self.plant.period_s
+        if Tp is not None:
+            n = T / Tp
+            if n < 1 - 1e-9:
+                raise ValueError(f"plant.period_s={Tp:g} is longer than the control period timing.period_s={T:g}: the plant runs at the control rate or faster")
+            if abs(n - round(n)) > 1e-6 * n:
+                raise ValueError(f"plant.period_s={Tp:g} must divide timing.period_s={T:g} (a whole number of plant periods per control period)")
+            if round(n) > MAX_PLANT_PERIODS:
+                raise ValueError(f"plant.period_s={Tp:g} gives {round(n)} plant periods per control period; at most {MAX_PLANT_PERIODS}")
         if self.sensor.rate_hz > 1.0 / self.timing.period_s * (1 + 1e-9):
             raise ValueError(
                 f"sensor.rate_hz={self.sensor.rate_hz} exceeds the control rate {1.0 / self.timing.period_s:g} Hz"
@@ -93,6 +105,18 @@ class Scenario(_Model):
             if self.run.transient_s >= self.samples * self.timing.period_s:
                 raise ValueError("run.transient_s must be shorter than the run")
         return self
+
+    @property
+    def plant_periods(self) -> int:
+        """Plant periods per control period (``timing.period_s / plant.period_s``; 1 without ``plant.period_s``)."""
+        Tp = self.plant.period_s
+        return 1 if Tp is None else max(1, round(self.timing.period_s / Tp))
+
+    @property
+    def plant_period_s(self) -> float:
+        """The plant's period (s): ``timing.period_s / plant_periods``."""
+        n = self.plant_periods
+        return self.timing.period_s if n == 1 else self.timing.period_s / n
 
     @property
     def samples(self) -> int:

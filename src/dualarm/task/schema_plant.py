@@ -53,9 +53,18 @@ class DynamicsSpec(_Model):
 
 
 class PlantSpec(_Model):
-    """What the arms are: ``kinematic`` (the ideal joint servos of ``[servo]``) or ``mujoco`` (rigid-body dynamics under their drives)."""
+    """What the arms are: ``kinematic`` (the ideal joint servos of ``[servo]``) or ``mujoco`` (rigid-body dynamics under their drives).
+
+    ``period_s`` (default: the control period) makes the simulation
+    multi-rate: the controller runs every ``timing.period_s``, both arms'
+    plants every ``period_s`` (a whole fraction of it) with the command held
+    in between; for ``mujoco`` each plant period is ``substeps`` physics steps.
+    """
 
     kind: Literal["kinematic", "mujoco"] = "kinematic"
+    #: the plant's period (s): both arms advance at it, the controller's command held between its samples
+    #: (a robot's servo interface); None = timing.period_s; it must divide timing.period_s (see Scenario)
+    period_s: PositiveFloat | None = None
     substeps: Annotated[int, Field(ge=1, le=50)] = 2
     integrator: Literal["implicitfast", "Euler", "implicit", "RK4"] = "implicitfast"
     drive: Literal["pd", "computed_torque"] = "pd"

@@ -1,0 +1,100 @@
+"""The multi-rate servo (servo_period: several plant periods per command period, the command held) against independent formulations.
+
+* one plant period is servo_step, bit for bit (the single-rate plant is unchanged);
+* linear (no limit reached): n plant periods of scipy's c2d (zero-order hold) at T/n equal one exact step at T;
+* saturating: the clipped rule at the plant period, n times, as a NumPy reference (test_servo's).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete
+
+from dualarm.robot import JointServo
+from dualarm.robot.servo import servo_period, servo_step
+
+from test_servo import _reference_step  # the single-rate reference (tests/robot on the path)
+
+WN, ZETA = 2 * np.pi * 8.0, 0.7
+
+
+def _c2d(T):
+    A = np.array([[0.0, 1.0], [-WN**2, -2.0 * ZETA * WN]])
+    B = np.array([[0.0], [WN**2]])
+    Ad, Bd, *_ = cont2discrete((A, B, np.eye(2), np.zeros((2, 1))), T, method="zoh")
+    return Ad, Bd[:, 0]
+
+
+def test_one_plant_period_is_servo_step_bit_for_bit_with_and_without_limits():
+    rng = np.random.default_rng(7)
+    sv = JointServo(6, 8.0, 0.7, 2e-3, max_velocity_rad_s=1.0, max_acceleration_rad_s2=20.0)
+    q1, qd1 = rng.normal(size=6), np.zeros(6)
+    q2, qd2 = q1.copy(), qd1.copy()
+    l1, l2 = np.zeros(6, dtype=bool), np.zeros(6, dtype=bool)
+    hits = 0
+    for k in range(400):
+        u = q1 + rng.normal(scale=0.3 if k % 50 < 5 else 0.01, size=6)
+        servo_step(q1, qd1, u, sv.phi, sv.gamma, sv.max_velocity, sv.max_acceleration, 2e-3, l1)
+        servo_period(q2, qd2, u, sv.phi, sv.gamma, sv.max_velocity, sv.max_acceleration, 2e-3, 1, l2)
+        assert np.array_equal(q1, q2) and np.array_equal(qd1, qd2) and np.array_equal(l1, l2)
+        hits += int(l1.any())
+    assert 10 < hits < 390  # both rules taken
+
+
+@pytest.mark.parametrize("n", [2, 4, 10])
+def test_linear_servo_substeps_are_c2d_at_the_plant_period_n_times_and_the_exact_step_at_the_control_period(n):
+    T = 2e-3
+    sv = JointServo(6, 8.0, 0.7, T, substeps=n)
+    assert sv.plant_period_s == pytest.approx(T / n, rel=1e-15) and sv.substeps == n
+    Ad, Bd = _c2d(T / n)
+    A1, B1 = _c2d(T)
+    rng = np.random.default_rng(n)
+    x = np.stack([rng.normal(size=6), np.zeros(6)], axis=1)  # (6, 2): q, qd per joint
+    x1 = x.copy()
+    sv.reset(x[:, 0])
+    for _ in range(200):
+        u = rng.normal(scale=0.01, size=6) + x[:, 0]
+        sv.step(u)
+        for _ in range(n):  # c2d at the plant period, the command held
+            x = x @ Ad.T + np.outer(u, Bd)
+        x1 = x1 @ A1.T + np.outer(u, B1)  # one exact step at the control period
+        assert not sv.limited.any()
+        np.testing.assert_allclose(sv.q, x[:, 0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sv.qd, x[:, 1], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(sv.q, x1[:, 0], rtol=0, atol=1e-12)  # ZOH is exact: sub-stepping a held command changes nothing
+
+
+def test_saturating_substeps_against_a_numpy_reference_and_unlike_the_single_rate_servo():
+    T, n, vmax, amax = 2e-3, 4, 1.0, 20.0
+    sv = JointServo(6, 8.0, 0.7, T, max_velocity_rad_s=vmax, max_acceleration_rad_s2=amax, substeps=n)
+    one = JointServo(6, 8.0, 0.7, T, max_velocity_rad_s=vmax, max_acceleration_rad_s2=amax)
+    rng = np.random.default_rng(3)
+    q0 = rng.normal(size=6)
+    sv.reset(q0)
+    one.reset(q0)
+    q, qd = q0.copy(), np.zeros(6)
+    limited, gap = 0, 0.0
+    for k in range(750):
+        cmd = q0 + (0.5 if k < 75 else -0.5) * np.sin(np.arange(6) + 1.0)
+        sv.step(cmd)
+        one.step(cmd)
+        lim_any = np.zeros(6, dtype=bool)
+        for _ in range(n):
+            q, qd, lim = _reference_step(q, qd, cmd, WN, ZETA, T / n, vmax, amax)
+            lim_any |= lim
+        np.testing.assert_allclose(sv.q, q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sv.qd, qd, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(sv.limited, lim_any)  # a joint is limited if any of its plant periods was
+        limited += int(lim_any.any())
+        gap = max(gap, float(np.abs(sv.q - one.q).max()))
+    assert 20 < limited < 700
+    assert gap > 1e-6  # at a limit the plant period matters (the clipped rule is not exact)
+
+
+def test_bad_substeps_are_refused():
+    from dualarm.errors import ConfigError
+
+    for bad in (0, 1.5):
+        with pytest.raises(ConfigError, match="substeps"):
+            JointServo(6, 8.0, 0.7, 2e-3, substeps=bad)

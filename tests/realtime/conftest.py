@@ -2,7 +2,7 @@
 
 Loopback only: each test process takes loopback addresses of its own (ur_rtde
 takes no port, so processes running at once must not share one).  The pair
-starts where the short-seam scenario starts; a test that kills one asks the
+starts where the multi-rate short-seam scenario starts (ur5-rtde-multirate: 2 ms controller, 1 ms plant, 50 Hz laser); a test that kills one asks the
 pair for it again and it is restarted.  Torn down at the end of the session.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIO = ROOT / "scenarios" / "ur5-rtde-short-seam.toml"
+SCENARIO = ROOT / "scenarios" / "ur5-rtde-multirate.toml"
 
 
 def env() -> dict:

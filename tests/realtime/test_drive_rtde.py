@@ -4,7 +4,8 @@
   (the same kernels on the same numbers), and a shorter --duration is its prefix.
 * Two emulated UR5 (loopback, torn down after): the run completes, deadline
   misses below 1 %, torch-to-seam RMS within 2x of the same scenario run
-  in-process at the same rate (2 ms).  On a machine loaded past its cores
+  in-process at the same rates (the multi-rate scenario: controller 2 ms,
+  plant 1 ms in `run` and in the emulators, laser 50 Hz).  On a machine loaded past its cores
   (load average > cores) or whose host takes its CPUs (steal > 5 % while the
   loop ran, a virtual machine: nothing inside runs then, whatever its
   priority) the two timing-driven bounds are not the loop's to keep: there
@@ -34,7 +35,7 @@ from dualarm.sim.cell import build_cell
 
 
 @pytest.fixture(scope="module")
-def short_seam(ur_pair):
+def seam(ur_pair):
     sc = load_scenario(ur_pair.scenario)
     return sc, build_cell(sc), simulate(sc, engine="stepwise")
 
@@ -43,8 +44,8 @@ def _robots(cell):
     return InProcessRobot(cell.servo(), cell.q_master_plan[0]), InProcessRobot(cell.servo(), cell.q_slave_home)
 
 
-def test_in_process_runner_is_the_stepwise_run_bit_for_bit(short_seam):
-    sc, cell, ref = short_seam
+def test_in_process_runner_is_the_stepwise_run_bit_for_bit(seam):
+    sc, cell, ref = seam
     runner = RealTimeRunner(*_robots(cell), cell.period_s, paced=False)
     res = simulate(sc, runner=runner)
     a, b = ref.runs["dmc"], res.runs["dmc"]
@@ -71,8 +72,8 @@ def _drive(ur_pair, out, *extra):
                             env=ur_pair.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_drive_two_emulated_ur5_on_a_short_seam(ur_pair, short_seam, tmp_path):
-    _, _, ref = short_seam
+def test_drive_two_emulated_ur5_on_a_seam(ur_pair, seam, tmp_path):
+    _, _, ref = seam
     ur_pair.ensure()
     load0 = os.getloadavg()[0]
     p = _drive(ur_pair, tmp_path / "out")

@@ -145,3 +145,30 @@ def test_physics_plant_behind_the_emulator():
     # PD drives with gravity compensation and friction: near the target, not on it
     assert np.max(np.abs(emu.joints.q - target)) < math.radians(0.5)
     assert np.max(np.abs(emu.joints.q - Q0)) > math.radians(1.5)
+
+
+def test_emulated_arm_of_a_multi_rate_scenario_steps_as_the_simulation_steps_it():
+    """emulate-robot --scenario ur5-rtde-multirate: the joints advance at the scenario's 1 ms plant period, two plant periods
+    per 2 ms target (held), the very servos of `run`'s cell (the same kernel on the same constants: equal bit for bit)."""
+    import argparse
+    from pathlib import Path
+
+    from dualarm import load_scenario
+    from dualarm.cli.emulate import build
+    from dualarm.sim.cell import build_cell
+
+    path = Path(__file__).resolve().parents[2] / "scenarios" / "ur5-rtde-multirate.toml"
+    args = argparse.Namespace(model=None, host="127.0.0.1", plant=None, allow_remote=False, scenario=str(path), arm="slave",
+                              home_deg=None, rt_priority=0, quiet=True)
+    emu = build(args)
+    assert emu.joints.substeps == 2 and emu.joints.plant_period_s == pytest.approx(0.001, rel=1e-15)
+    cell = build_cell(load_scenario(path))
+    ref = cell.servo()
+    ref.reset(cell.q_slave_home)
+    np.testing.assert_array_equal(emu.joints.q, cell.q_slave_home)
+    for k in range(100):
+        u = cell.q_slave_home + 0.2 * math.sin(0.05 * k)  # a moving target
+        emu.joints.step(u)
+        ref.step(u)
+        np.testing.assert_array_equal(emu.joints.q, ref.q)
+        np.testing.assert_array_equal(emu.joints.qd, ref.qd)

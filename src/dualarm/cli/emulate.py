@@ -19,7 +19,8 @@ def add_parser(sub) -> None:
             "Serve an emulated Universal Robots e-Series controller at --host: RTDE on port 30004 (protocol 2: version, "
             "controller version, recipes, start/pause, data at 500 Hz), the dashboard commands ur_rtde uses on 29999, "
             "and a sink for the uploaded control script on 30003, whose register protocol (servoJ, stop, stop script) "
-            "the emulator plays. The joints are the simulation's joint servos (--plant kinematic) or the physics plant (--plant mujoco), stepping in real time at 500 Hz. "
+            "the emulator plays. The joints are the simulation's joint servos (--plant kinematic) or the physics plant (--plant mujoco), stepping in real time at 500 Hz "
+            "(with --scenario at its [plant] period_s, a whole fraction of 2 ms, the target held over each 2 ms period, as `dualarm run` holds it). "
             "It has no authentication, like the real controller: it binds only --host, and refuses an address that is "
             "not loopback unless --allow-remote. ur_rtde has no port argument: run a second emulator on another "
             "loopback address (127.0.0.2). Stops on Ctrl-C or SIGTERM. Exit codes: 0 stopped; 2 bad input (nothing served)."
@@ -86,8 +87,7 @@ def build(args):
         cell = build_cell(sc.with_overrides(overrides))
         arm = cell.master if args.arm == "master" else cell.slave
         q0 = cell.q_master_plan[0] if args.arm == "master" else cell.q_slave_home
-        s = sc.servo
-        servo = JointServo(6, s.natural_frequency_hz, s.damping, PERIOD_S, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
+        servo = cell.servo()  # at the scenario's [plant] period_s, the target held over each 2 ms period, as `run` holds it
         model = getattr(sc, args.arm).model
         args.plant = args.plant or sc.plant.kind
         if args.plant == "mujoco":

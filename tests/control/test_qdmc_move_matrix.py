@@ -57,3 +57,70 @@ def test_move_matrix_moves_limits_only_the_first_moves():
     q.step(np.zeros(3), bench_reference(40)(0))
     r = np.abs(G @ q.planned_moves.T).max(axis=0)
     assert np.all(r[:2] <= 0.02 * (1 + 1e-9)) and r[2:].max() > 0.021
+
+
+BLOCKS = (1, 1, 1, 2, 3, 4, 6, 8, 14)  # 40 moves in 9 blocks
+
+
+def test_move_blocking_dual_equals_daqp_on_the_blocked_qp():
+    """Move blocking: both solvers get the blocked QP (one move per block and input); closed loop, G changed every sample.
+
+    The same planned moves to 1e-8, equal within every block, and every limit (move, command box, |G du| <= g) holds on
+    every move of the horizon, not only on the blocks' first.
+    """
+    a = servo_delay_model(N=200, coupling=0.02)
+    kw = {"P": 40, "M": 40, "Q": 1.0, "R": 0.01, "du_max": 0.01, "u_min": -0.3, "u_max": 0.3, "move_matrix": rotating_G(0),
+          "move_matrix_limit": np.full(6, 0.02), "move_blocks": BLOCKS}
+    ctrls = {s: QDMC(a, solver=s, **kw) for s in ("dual", "daqp")}
+    plant = LinearPlant(a)
+    for c in ctrls.values():
+        c.reset(np.zeros(3), np.zeros(3))
+    ref = bench_reference(kw["P"])
+    starts = np.r_[0, np.cumsum(BLOCKS)[:-1]]
+    worst, binding, box_binding, excess = 0.0, 0, 0, 0.0
+    for k in range(300):
+        G = rotating_G(k)
+        y = plant.output()
+        for c in ctrls.values():
+            c.update_move_matrix(G)
+            c.step(y, ref(k))
+        d, q = ctrls["dual"], ctrls["daqp"]
+        plan = d.planned_moves
+        worst = max(worst, float(np.abs(plan - q.planned_moves).max()))
+        np.testing.assert_array_equal(plan, np.repeat(plan[starts], BLOCKS, axis=0))
+        plant.moves.append(d.last_move.copy())
+        binding += bool(np.any(np.abs(G @ plan[0]) > 0.02 - 1e-12))
+        u_plan = d.u - plan[0] + np.cumsum(plan, axis=0)  # u(k-1) + du(k) + ... + du(k+i)
+        box_binding += bool(np.any(np.abs(u_plan) > 0.3 - 1e-9))
+        excess = max(excess, float(np.abs(G @ plan.T).max() - 0.02), float(np.abs(plan).max() - 0.01),
+                     float(np.abs(u_plan).max() - 0.3))
+    assert binding > 20 and box_binding > 20  # the joint rows and the box shape the run
+    assert worst < 1e-8, worst
+    assert excess < 1e-9, excess
+    assert ctrls["dual"].fallbacks == 0 and ctrls["daqp"].fallbacks == 0
+
+
+def test_move_blocking_unconstrained_is_the_least_squares_plan():
+    """No limit binding: the blocked plan is T z with z the least-squares minimiser of |Q^1/2 (A T z - e)|^2 + |R^1/2 T z|^2."""
+    a = servo_delay_model(N=200, coupling=0.02)
+    P, M, R = 40, 40, 0.5
+    q = QDMC(a, P, M, Q=1.0, R=R, du_max=10.0, move_blocks=BLOCKS)
+    q.reset(np.zeros(3), np.zeros(3))
+    r = bench_reference(P)(3)
+    q.step(np.zeros(3), r)
+    assert q.last_iterations == 1  # the move limit is far away
+    nb, nu = len(BLOCKS), 3
+    Tb = np.zeros((M, nb))
+    Tb[np.arange(M), np.repeat(np.arange(nb), BLOCKS)] = 1.0
+    T = np.kron(Tb, np.eye(nu))
+    e = r.reshape(-1)  # at rest at 0: the free response is 0
+    z = np.linalg.lstsq(np.vstack([q.A @ T, np.sqrt(R) * T]), np.r_[e, np.zeros(M * nu)], rcond=None)[0]
+    np.testing.assert_allclose(q.planned_moves.reshape(-1), T @ z, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("blocks", [(1, 2), (0, 40), (20.5, 19.5), "x"])
+def test_bad_move_blocks_are_refused(blocks):
+    from dualarm.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="^move_blocks:"):
+        QDMC(servo_delay_model(N=60), 40, 40, du_max=0.01, move_blocks=blocks)

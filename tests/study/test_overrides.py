@@ -35,6 +35,8 @@ def test_a_whole_table_and_an_unset_table():
         ({"sensor.latency_ms": float("nan")}, "sensor.latency_ms", "finite"),
         ({"sensor.latency_ms.x": 1.0}, "sensor.latency_ms.x", "not a table"),
         ({"dmc.M": 60}, "dmc", "P=50 must be >= M=60"),
+        ({"dmc.qdmc_move_blocks": [1, 2]}, "dmc", "qdmc_move_blocks sum to 3; they must sum to M=50"),
+        ({"dmc.qdmc_move_blocks": [0, 50]}, "dmc.qdmc_move_blocks.0", "greater than or equal to 1"),
         ({"frames.master_base_to_slave_base.xyz_m": [1.0, 0.0, 0.0]}, "frames", 'placement = "auto"'),
         ({"": 1}, "", "dotted scenario key"),
     ],

@@ -46,7 +46,7 @@ NON_FINITE = -101
 # int header of the pack: sizes and flags, outputs, then float offsets of the DMC state and constants
 (_H_N, _H_NY, _H_NU, _H_P, _H_M, _H_NB, _H_SOFT, _H_ITLIM, _H_ITER, _H_HASDU, _H_HASLO, _H_HASHI,
  _H_PRED, _H_FREE, _H_ERR, _H_DUALL, _H_DU, _H_U, _H_CORR, _H_AT, _H_HF, _H_APOW, _H_K1, _H_DUMAX,
- _H_UMIN, _H_UMAX, _H_ANZ, _H_GM, _H_GL, _H_NGC, _H_GNEW) = range(31)
+ _H_UMIN, _H_UMAX, _H_ANZ, _H_GM, _H_GL, _H_NGC, _H_GNEW, _H_MSRC) = range(32)
 _HEAD = 32
 
 # block table (one row per block, at I[_HEAD:]): sizes, then float offsets, then int offsets
@@ -70,7 +70,9 @@ class QDMCPack:
     the bounds of row i are ``lo0[i] - v``, ``hi0[i] - v`` with v = 0,
     ``u(k-1)[ridx[i]]`` or ``free[ridx[i]]`` by rkind (ROW_CONST, ROW_U,
     ROW_FREE); xidx (n,): where variable i goes in the stacked moves dU (-1:
-    nowhere, e.g. a slack).
+    nowhere, e.g. a slack).  ``move_source`` (M,), with move blocking: the
+    move whose value move i repeats (its block's first, where xidx puts the
+    block's variable); None: every move is a variable.
 
     The state lives in the float array; :attr:`pred` (output-major:
     ``pred[o * N + i]`` is y(k+i+1|k) of output o), :attr:`free`, :attr:`err`
@@ -78,7 +80,7 @@ class QDMCPack:
     """
 
     def __init__(self, N, ny, nu, P, M, a_flat, h_flat, alpha_pow, K1, du_max, u_min, u_max, blocks: list[dict],
-                 move_limit=None):
+                 move_limit=None, move_source=None):
         PN = P * ny
         g_lim = np.zeros(0) if move_limit is None else np.asarray(move_limit, dtype=float).reshape(-1)
         nc = g_lim.size
@@ -127,6 +129,8 @@ class QDMCPack:
         head[_H_GM] = fput(np.zeros(max(nc, 1) * nu))
         head[_H_GL] = fput(g_lim if nc else np.zeros(1))
         head[_H_NGC] = nc
+        # move blocking: the move each move repeats (0: no blocking; an offset is never 0, the header comes first)
+        head[_H_MSRC] = 0 if move_source is None else iput(np.asarray(move_source, dtype=np.int64).reshape(M))
         tab = np.zeros((len(blocks), _T_COLS), dtype=np.int64)
         self.sizes = []
         for b, blk in enumerate(blocks):
@@ -138,7 +142,7 @@ class QDMCPack:
             cap = n + 1
             ncm = int(blk.get("ncm", 0)) if nc else 0  # moves with rows |G du| <= g (this block holds every input)
             md = ncm * nc
-            if md and n < M * nu:
+            if md and len({int(v) % nu for v in np.asarray(blk["xidx"]) if v >= 0}) < nu:
                 raise ValueError("the block with the move matrix's rows must hold every input")
             if m:
                 d = factor_block(H, C)
@@ -387,6 +391,13 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
         for i in range(n):
             if xidx[i] >= 0:
                 dU[xidx[i]] = x[i]
+    msrc = I[_H_MSRC]
+    if msrc > 0:  # move blocking: each move repeats its block's first
+        for i in range(M):
+            s = I[msrc + i]
+            if s != i:
+                for j in range(nu):
+                    dU[i * nu + j] = dU[s * nu + j]
     I[_H_ITER] = iters
     if status != OPTIMAL:
         # the safe move: unconstrained first move, clipped to the move limit, command clipped to the box

@@ -78,7 +78,14 @@ import numpy as np
 
 from dualarm.control import _qp
 from dualarm.control.dmc import DMC
-from dualarm.control.qdmc_qp import _INF, assemble, blocks, build_qp, components  # noqa: F401 - _INF as before
+from dualarm.control.qdmc_qp import (  # noqa: F401 - _INF as before
+    _INF,
+    assemble,
+    blocks,
+    build_qp,
+    components,
+    set_blocks,
+)
 from dualarm.errors import ConfigError
 
 #: daqp exit flags that mean "solved" (1: optimal; 2: optimal with soft constraints violated)
@@ -119,7 +126,13 @@ class QDMC(DMC):
         0 with ``|G du(k+j)| <= g`` for every move of the horizon.  G may be
         changed every sample with :meth:`update_move_matrix` (the closed loop
         passes the slave's inverse Jacobian, so that ``g`` is the joint move
-        limit: joint speed limit x period).
+        limit: joint speed limit x period).  ``move_matrix_moves``: the
+        rows on the first moves only (default M, every move).
+    move_blocks: move blocking, the M moves in blocks of equal moves
+        (lengths that sum to M; None, the default: every move free).  The QP
+        has one variable per block and input and is the full one restricted
+        to such move sequences (:func:`dualarm.control.qdmc_qp.set_blocks`):
+        every limit still holds on every move; both solvers take it.
     solver: ``"auto"`` (default), ``"dual"`` or ``"daqp"`` (see the module
         docstring); :attr:`solver` tells which one is used.  ``"dual"`` does
         not take a move matrix.
@@ -149,6 +162,7 @@ class QDMC(DMC):
         move_matrix=None,
         move_matrix_limit=None,
         move_matrix_moves: int | None = None,
+        move_blocks=None,
         solver: str = "auto",
     ):
         if solver not in _SOLVERS:
@@ -181,6 +195,7 @@ class QDMC(DMC):
         if isinstance(move_matrix_moves, bool) or not isinstance(move_matrix_moves, (int, np.integer)) or not 1 <= move_matrix_moves <= self.M:
             raise ConfigError(f"must be an integer in 1..M={self.M}, got {move_matrix_moves!r}", "move_matrix_moves")
         self.move_matrix_moves = int(move_matrix_moves)
+        self._set_blocks(move_blocks)
         self._build_qp()
         use_dual = solver == "dual" or (solver == "auto" and _qp.HAVE_NUMBA)
         self.solver = "dual" if use_dual else "daqp"
@@ -188,7 +203,8 @@ class QDMC(DMC):
         self._F = self._I = None
         if use_dual:
             self._pack = _qp.QDMCPack(self.N, ny, nu, self.P, self.M, self._a_flat, self._h_flat, self._alpha_pow, self._K1,
-                                      self.du_max, self.u_min, self.u_max, self._blocks(), move_limit=self._g)
+                                      self.du_max, self.u_min, self.u_max, self._blocks(), move_limit=self._g,
+                                      move_source=None if self._T is None else self._block_start[self._move_block])
             if self._G is not None:
                 self._pack.set_move_matrix(self._G)
             self._F, self._I = self._pack.F, self._pack.I
@@ -196,6 +212,10 @@ class QDMC(DMC):
         self.reset()
 
     # ------------------------------------------------------------ QP set-up
+    def _set_blocks(self, move_blocks) -> None:
+        """Move blocking (:func:`dualarm.control.qdmc_qp.set_blocks`): the QP's variables, one move per block and input."""
+        set_blocks(self, move_blocks)
+
     def _build_qp(self) -> None:
         """The QP of the daqp path and the bounds' constant parts (:func:`dualarm.control.qdmc_qp.build_qp`)."""
         build_qp(self)
@@ -297,13 +317,13 @@ class QDMC(DMC):
         return self._free[: self.ny] + self.a[0] @ self._dU[: self.nu]
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        M, P, nu, ny = self.M, self.P, self.nu, self.ny
+        P = self.P
         lo, hi = [self._lb_simple], [self._ub_simple]
         if self._has_box:
             umin = self._umin_off if self.u_min is None else self.u_min - self._u
             umax = self._umax_off if self.u_max is None else self.u_max - self._u
-            lo.append(np.tile(umin, M))
-            hi.append(np.tile(umax, M))
+            lo.append(np.tile(umin, self._nv))
+            hi.append(np.tile(umax, self._nv))
         if self._has_ylim:
             inf = self._inf_y
             ymax = inf if self.y_max is None else np.tile(self.y_max, P) - self._free
@@ -372,11 +392,12 @@ class QDMC(DMC):
         self._free = free[: self.P * self.ny]
         self._err = self._soften(w, y) - self._free
         nx = self.M * self.nu
+        nv = self._nv * self.nu  # the QP's move variables (nx without move blocking)
         if not self._active:
             dU = self.K @ self._err
         else:
             f = np.zeros(self._n)
-            f[:nx] = -self._AtQ @ self._err
+            f[:nv] = -self._AtQ @ self._err
             lo, hi = self._bounds()
             if self._model is None:
                 self._model = daqp.Model()
@@ -392,7 +413,9 @@ class QDMC(DMC):
             self.last_status = int(flag)
             self.last_iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
             if flag in _SOLVED and np.all(np.isfinite(x)):
-                dU = np.asarray(x[:nx], dtype=float)
+                dU = np.asarray(x[:nv], dtype=float)
+                if self._T is not None:
+                    dU = self._T @ dU  # one move per block: the moves of the horizon
             else:
                 self.fallbacks += 1
                 dU = np.zeros(nx)

@@ -96,10 +96,12 @@ def _tuned(step_response_bytes: bytes, period_s: float) -> tuple[float, float, f
 
 
 def qdmc_limits(cell: Cell, ny: int) -> dict:
-    """The QDMC keyword arguments from the scenario's ``[limits]`` (task-frame units: m, rad)."""
+    """The QDMC keyword arguments from the scenario's ``[limits]`` (task-frame units: m, rad) and ``dmc.qdmc_move_blocks``."""
     lim = cell.scenario.limits
     T = cell.period_s
     kw: dict = {"slack_weight": lim.slack_weight}
+    if cell.scenario.dmc.qdmc_move_blocks is not None:
+        kw["move_blocks"] = tuple(cell.scenario.dmc.qdmc_move_blocks)
     if lim.slave_speed_m_s is not None or lim.slave_angular_speed_deg_s is not None:
         du = np.full(ny, 1e30)  # no limit on an axis without one
         if lim.slave_speed_m_s is not None:

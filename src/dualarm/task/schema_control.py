@@ -34,6 +34,8 @@ class DMCSpec(_Model):
     identification_step_deg: PositiveFloat = 0.1
     #: controlled output: the torch position (3) or position and orientation (6)
     outputs: Literal["position", "pose"] = "position"
+    #: QDMC's move blocking: the M moves in blocks of equal moves (lengths, sum M); None: every move free
+    qdmc_move_blocks: list[Annotated[int, Field(ge=1)]] | None = None
 
     @field_validator("Q", "R", mode="before")
     @classmethod
@@ -57,6 +59,8 @@ class DMCSpec(_Model):
             raise ValueError(f"P={self.P} must be >= M={self.M}")
         if self.model_length < self.P:
             raise ValueError(f"model_length={self.model_length} must be >= P={self.P}")
+        if self.qdmc_move_blocks is not None and sum(self.qdmc_move_blocks) != self.M:
+            raise ValueError(f"qdmc_move_blocks sum to {sum(self.qdmc_move_blocks)}; they must sum to M={self.M}")
         ny = 6 if self.outputs == "pose" else 3
         for name in ("Q", "R"):
             v = getattr(self, name)

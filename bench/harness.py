@@ -23,6 +23,7 @@ def close_loop(ctrl, n: int, r: np.ndarray) -> dict:
         ctrl.reset()
     needs_state = getattr(ctrl, "needs_state", False)
     times = np.empty(n)
+    iters = np.full(n, np.nan)  # the solver's iterations a step, where it reports them (last_iterations)
     du = np.empty((n, NAX))
     u_hist = np.empty((n, NAX))
     y_hist = np.empty((n + 1, NAX))
@@ -35,6 +36,9 @@ def close_loop(ctrl, n: int, r: np.ndarray) -> dict:
         t0 = time.perf_counter_ns()
         u = ctrl.step(arg, ref)
         times[k] = (time.perf_counter_ns() - t0) * 1e-3
+        it = getattr(ctrl, "last_iterations", None)
+        if it is not None:
+            iters[k] = it
         du[k] = ctrl.last_move
         u_hist[k] = u
         plant.step(u)
@@ -43,6 +47,7 @@ def close_loop(ctrl, n: int, r: np.ndarray) -> dict:
     err = y_hist[1:] - r[1 : n + 1]
     return {
         "times": times,
+        "iterations": iters,
         "du": du,
         "u": u_hist,
         "y": y_hist,
@@ -66,6 +71,25 @@ def stats(times: np.ndarray) -> dict:
         "worst_sample": int(np.argmax(times)),
         "over_period_fraction": float(np.mean(times > PERIOD_S * 1e6)),
     }
+
+
+def iteration_stats(iters) -> dict | None:
+    """The QP iterations a step: median, p99, max, max after the first sample (None: the entry reports none)."""
+    it = np.asarray(iters, dtype=float)
+    if it.size == 0 or np.all(np.isnan(it)):
+        return None
+    ok = it[~np.isnan(it)]
+    rest = it[1:][~np.isnan(it[1:])]
+    return {"median": float(np.median(ok)), "p99": float(np.percentile(ok, 99)), "max": int(ok.max()),
+            "max_after_first": int(rest.max()) if rest.size else None}
+
+
+def iteration_text(st) -> str:
+    """``median / p99 / max k>0`` of :func:`iteration_stats` ("-" for none)."""
+    if not st:
+        return "-"
+    mk = "-" if st.get("max_after_first") is None else f"{st['max_after_first']}"
+    return f"{st['median']:.0f} / {st['p99']:.0f} / {mk}"
 
 
 def have(mod: str) -> bool:

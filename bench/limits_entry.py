@@ -1,9 +1,10 @@
 """QDMC with the slave's joint-speed limits in the fused loop (`paper-orientation`), and the two constrained presets end to end.
 
-The entries ``qdmc-pose`` and ``qdmc-position``: the 6D pose QDMC (300
-moves, 300 move-limit rows and 300 joint-speed rows |J(q)^-1 B du(k+i)| <= g
-over the whole horizon, G changed every sample) and the position QDMC (150
-moves) on the ``paper-orientation`` preset, run by the fused loop
+The entries ``qdmc-pose`` and ``qdmc-position``: the 6D pose QDMC (the
+preset's 50 moves in 15 blocks, ``dmc.qdmc_move_blocks``: 90 variables, 90
+move-limit rows and 90 joint-speed rows |J(q)^-1 B du| <= g, one per block,
+G changed every sample) and the position QDMC (45 variables) on the
+``paper-orientation`` preset, run by the fused loop
 (``engine="fused"``) several times.  Their step times are the fused loop's
 own per-sample clock around the controller step (the Jacobian, G = J^-1 B and
 the QP sample), pooled over the repeats.  The QP's answers are checked
@@ -138,7 +139,9 @@ def presets_end_to_end(repeats: int = 3) -> dict:
         for name, c in res.metrics["controllers"].items():
             lim = c.get("limits", {})
             ctrl[name] = {"step_median_us": c["step_time_us"]["median"], "step_p99_us": c["step_time_us"]["p99"],
+                          "step_max_after_first_us": c["step_time_us"]["max_after_first"],
                           "over_period_fraction": c["step_time_us"]["over_period_fraction"],
+                          "qp_iterations": lim.get("qp_iterations"),
                           "speed_violations": lim.get("speed_violations"), "joint_speed_violations": lim.get("joint_speed_violations")}
         out[preset] = {"controllers": list(res.runs), "simulate_wall_s": wall, "simulate_realtime": sim_s / wall, "per_controller": ctrl}
     return out

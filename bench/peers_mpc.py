@@ -86,6 +86,7 @@ class DoMPC:
     def step(self, x, ref=None):
         """``x``: the plant state (12,); the reference comes from the tvp function (preview of the same r)."""
         u = self.mpc.make_step(np.concatenate([x, self.u])).reshape(-1)
+        self.last_iterations = self.mpc.solver_stats.get("iter_count")  # IPOPT's
         if not self.mpc.solver_stats.get("success", False):
             self.fails += 1
         self.last_move = u - self.u
@@ -178,6 +179,7 @@ class PyControlMPC:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "unable to solve": counted below
             res = self._solve(x, self.u, self.k)
+        self.last_iterations = getattr(res, "nit", None)  # SLSQP's
         if not res.success:
             self.fails += 1
         self.guess = np.hstack([res.inputs[:, 1:], np.zeros((NAX, 1))])

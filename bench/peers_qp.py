@@ -10,6 +10,12 @@ from peers_textbook import TextbookDMC
 from problem import OSQP_SETTINGS
 
 
+def _iterations(info) -> int | None:
+    """daqp's iteration count from its info dict (None if it has none)."""
+    it = info.get("iterations") if isinstance(info, dict) else None
+    return None if it is None else int(it)
+
+
 # ------------------------------------------------ constrained QP peers
 class _QPPeer(TextbookDMC):
     """The textbook prediction plus a QP over dU (M*nu): the same problem as our QDMC."""
@@ -47,7 +53,8 @@ class DaqpSolve(_QPPeer):
     def solve(self, err):
         f = -self.AtQ @ err
         lo, hi = self.box()
-        x, _, flag, _ = self._solve(self.H, f, self.L, np.concatenate([self.ub, hi]), np.concatenate([self.lb, lo]), self.sense)
+        x, _, flag, info = self._solve(self.H, f, self.L, np.concatenate([self.ub, hi]), np.concatenate([self.lb, lo]), self.sense)
+        self.last_iterations = _iterations(info)
         if flag not in (1, 2):
             self.fails += 1
         return np.asarray(x)
@@ -78,7 +85,8 @@ class DaqpModel(_QPPeer):
             self.model.setup(self.H, f, self.L, bu, bl, self.sense)
         else:
             self.model.update(f=f, bupper=bu, blower=bl)
-        x, _, flag, _ = self.model.solve()
+        x, _, flag, info = self.model.solve()
+        self.last_iterations = _iterations(info)
         if flag not in (1, 2):
             self.fails += 1
         return np.asarray(x)
@@ -111,6 +119,7 @@ class OSQPDirect(_QPPeer):
         lo, hi = self.box()
         self.solver.update(q=-self.AtQ @ err, l=np.concatenate([self.lb, lo]), u=np.concatenate([self.ub, hi]))
         res = self.solver.solve(raise_error=False)
+        self.last_iterations = int(res.info.iter)  # ADMM iterations
         if res.info.status_val != 1:
             self.fails += 1
         return np.asarray(res.x)
@@ -162,6 +171,7 @@ class CvxpyOSQP(TextbookDMC):
         if self.problem.status != "optimal":
             self.fails += 1
         self.solver_times.append(self.problem.solver_stats.solve_time or 0.0)
+        self.last_iterations = self.problem.solver_stats.num_iters
         return self.dU.value
 
     def step(self, y, ref):

@@ -4,23 +4,26 @@ from __future__ import annotations
 
 import platform
 
-from harness import LABEL, version
+from harness import LABEL, iteration_text, version
 from problem import DU_MAX, N_MODEL, OSQP_TOL, Q_W, R_W, U_MAX, U_MIN, UNCON_TOL, P
 
 
 def table(rows) -> list[str]:
     head = (f"{'entry':34s} {'problem':7s} {'samples':>7s} {'median us':>11s} {'p99 us':>11s} {'max us':>11s} {'max k>0':>11s} "
-            f"{'> 1 ms':>7s} {'loop s':>7s} {'x ours':>9s} {'RMS err':>8s} {'fails':>5s}")
+            f"{'> 1 ms':>7s} {'QP it med/p99/max k>0':>22s} {'loop s':>7s} {'x ours':>9s} {'RMS err':>8s} {'fails':>5s}")
     out = [head, "-" * len(head)]
     for r in rows:
         x = f"{r['x_ours']:9.2f}" if r["x_ours"] is not None else "        -"
         prob = "constr" if r["constrained"] else "uncon"
         out.append(f"{r['label']:34s} {prob:7s} {r['samples']:7d} {r['median_us']:11.1f} {r['p99_us']:11.1f} {r['max_us']:11.1f} "
-                   f"{r['max_after_first_us']:11.1f} {_pct(r['over_period_fraction']):>7s} {r['closed_loop_s']:7.2f} {x} {r['rms']:8.5f} "
+                   f"{r['max_after_first_us']:11.1f} {_pct(r['over_period_fraction']):>7s} {iteration_text(r.get('qp_iterations')):>22s} "
+                   f"{r['closed_loop_s']:7.2f} {x} {r['rms']:8.5f} "
                    f"{r['solver_failures']:5d}")
     out.append("x ours: median over ours' median (DMC.step for unconstrained rows, QDMC.step for constrained rows); "
                "max k>0: worst sample but the first; > 1 ms: steps longer than the 1 ms control period (the deadline monitor); "
-               "fails: solves not reported optimal (ours: fallbacks).")
+               "QP it: the solver's iterations a step (daqp and ours: active-set iterations, ours summed over its axis QPs; OSQP: ADMM; "
+               "IPOPT and SLSQP: theirs; "
+               "- for the unconstrained entries); fails: solves not reported optimal (ours: fallbacks).")
     return out
 
 
@@ -49,7 +52,8 @@ def limits_lines(lim, presets) -> list[str]:
                    "switches; each one that lands in a step adds a time slice of the machine's other work to it): "
                    + "; ".join(f"{n} {e['over_period_steps']} steps, {e['preemptions']} preemptions" for n, e in lim.items()))
     for preset, p in (presets or {}).items():
-        per = ", ".join(f"{n} median {c['step_median_us']:.1f} us (p99 {c['step_p99_us']:.1f}, > 1 ms {_pct(c['over_period_fraction'])}, "
+        per = ", ".join(f"{n} median {c['step_median_us']:.1f} us (p99 {c['step_p99_us']:.1f}, max k>0 {c['step_max_after_first_us']:.1f}, "
+                        f"> 1 ms {_pct(c['over_period_fraction'])}, QP it {iteration_text(c.get('qp_iterations'))}, "
                         f"speed / joint-speed violations {c['speed_violations']} / {c['joint_speed_violations']})"
                         for n, c in p["per_controller"].items())
         out.append(f"{preset}: simulate() end to end, fused ({' + '.join(p['controllers'])}): {1e3 * p['simulate_wall_s']:.0f} ms = "
@@ -92,7 +96,8 @@ def paper_lines(p) -> list[str]:
         out.append(
             f"  {name:14s} DMC: {1e3 * e['loop_wall_s']:.1f} ms (median of {e['repeats']}) = {e['loop_realtime']:.1f}x real time, "
             f"{e['loop_per_sample_us']:.1f} us a sample; DMC step inside: median {c['median_us']:.2f} us, p99 {c['p99_us']:.2f}, "
-            f"max {c['max_us']:.1f} ({100 * e['controller_share_of_loop']:.0f} % of the loop)"
+            f"max {c['max_us']:.1f}, max k>0 {c['max_after_first_us']:.1f}, > 1 ms {_pct(c['over_period_fraction'])}, QP it - "
+            f"(unconstrained) ({100 * e['controller_share_of_loop']:.0f} % of the loop)"
         )
     out.append(f"  compiled / Python: {p['speedup_compiled']:.0f}x faster; results: largest |difference| of the recorded arrays "
                f"{p['max_abs_diff_runs']:.1e} (m, rad), of the metrics {p['max_rel_diff_metrics']:.1e} relative")
@@ -129,20 +134,25 @@ def results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines=None) 
         "",
         "## Results",
         "",
-        "| entry | problem | samples | median (us) | p99 (us) | max (us) | max k>0 (us) | > 1 ms | loop (s) | set-up (s) | x ours | RMS error | fails |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| entry | problem | samples | median (us) | p99 (us) | max (us) | max k>0 (us) | > 1 ms | QP it med / p99 / max k>0 | loop (s) | set-up (s) | x ours | RMS error | fails |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
         x = f"{r['x_ours']:.2f}" if r["x_ours"] is not None else "-"
         md.append(f"| {r['label']} | {'constrained' if r['constrained'] else 'unconstrained'} | {r['samples']} | {r['median_us']:.1f} | "
                   f"{r['p99_us']:.1f} | {r['max_us']:.1f} | {r['max_after_first_us']:.1f} | {_pct(r['over_period_fraction'])} | "
+                  f"{iteration_text(r.get('qp_iterations'))} | "
                   f"{r['closed_loop_s']:.2f} | {r['setup_s']:.2f} | {x} | {r['rms']:.5f} | {r['solver_failures']} |")
     md += ["", "RMS error: of y(k) - r(k) over the samples run, all three axes (the y and z steps of 0.8 dominate it). "
-           "> 1 ms: the deadline monitor, the fraction of steps longer than the 1 ms control period.", ""]
+           "> 1 ms: the deadline monitor, the fraction of steps longer than the 1 ms control period. "
+           "QP it: the solver's iterations a step, median / p99 / max after the first sample (daqp and ours: active-set iterations, ours "
+           "summed over its independent axis QPs, so 3 when no row binds; "
+           "OSQP: ADMM iterations; do-mpc: IPOPT's; python-control: SLSQP's).", ""]
     if lim_lines:
         md += ["## QDMC with the slave's joint-speed limits (paper-orientation, fused loop)", "",
-               "The 6D pose QDMC (300 moves; rows: 300 move limits and 300 joint-speed rows |J(q)^-1 B du(k+i)| <= 0.9 x 3 rad/s x 1 ms "
-               "over the whole horizon, G rebuilt from the slave's Jacobian every sample) and the position QDMC (150 moves) in the "
+               "The 6D pose QDMC (the preset's 50 moves in 15 blocks of equal moves, `dmc.qdmc_move_blocks`: 90 variables; rows: 90 "
+               "move limits and 90 joint-speed rows |J(q)^-1 B du| <= 0.9 x 3 rad/s x 1 ms, one per block, so on every move of the "
+               "horizon; G rebuilt from the slave's Jacobian every sample) and the position QDMC (45 variables) in the "
                "fused loop of `paper-orientation`; step time: the loop's own clock around the controller step (Jacobian, G and the QP "
                "sample). Answers checked against daqp on the same QPs.", "", "```", *lim_lines, "```", ""]
     md += ["## Equivalence check", "", "```", *eq_lines, "```", ""]

@@ -34,7 +34,7 @@ from dualarm.control import DMC, QDMC
 from threadpoolctl import threadpool_limits
 
 from equivalence import unconstrained_first_moves
-from harness import LABEL, close_loop, have, quiet_stdout, stats
+from harness import LABEL, close_loop, have, iteration_stats, quiet_stdout, stats
 from limits_entry import joint_limit_entries, presets_end_to_end
 from paper_entry import paper_scenario
 from peers_mpc import DoMPC, PyControlMPC
@@ -176,7 +176,7 @@ def _main(args) -> int:
         ratio = st["median_us"] / stats(runs[ours]["times"])["median_us"] if ours in runs else None
         rows.append({"entry": nm, "label": LABEL[nm], "constrained": nm in CONSTRAINED, "samples": entry_samples[nm], **st,
                      "closed_loop_s": runs[nm]["closed_loop_s"], "setup_s": setup_s[nm], "x_ours": ratio, "ours": ours,
-                     "rms": runs[nm]["rms"], "solver_failures": runs[nm]["fails"],
+                     "rms": runs[nm]["rms"], "solver_failures": runs[nm]["fails"], "qp_iterations": iteration_stats(runs[nm]["iterations"]),
                      **({"inner_solver_median_us": runs[nm]["inner_solver_median_us"]} if "inner_solver_median_us" in runs[nm] else {}), **({"vs_ours": runs[nm]["vs_ours"]} if "vs_ours" in runs[nm] else {})})
     lines = table(rows)
     print("\n".join(lines))

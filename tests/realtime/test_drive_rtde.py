@@ -62,6 +62,33 @@ def test_in_process_runner_is_the_stepwise_run_bit_for_bit(seam):
     np.testing.assert_array_equal(part.q_slave, a.q_slave[:n])
 
 
+def test_a_robot_lost_on_the_approach_leaves_no_sample_and_says_so(seam, tmp_path):
+    """Lost before the first cycle: no row (none was observed), metrics marked, only metrics.json and scenario.json written."""
+    from dualarm.cli.run import write_outputs
+    from dualarm.errors import RobotConnectionLost
+    from dualarm.outdir import ResultDir
+    from dualarm.realtime.interface import RobotLost
+
+    sc, cell, _ = seam
+
+    class Gone(InProcessRobot):
+        def command(self, q_target):
+            raise RobotLost("in-process robot: gone")
+
+    master = InProcessRobot(cell.servo(), cell.q_master_plan[0] + 0.01)  # off the start: the approach moves it
+    runner = RealTimeRunner(master, Gone(cell.servo(), cell.q_slave_home + 0.01), cell.period_s, approach_speed_rad_s=0.5)
+    with pytest.raises(RobotConnectionLost, match="during the approach to the start, before the first sample") as e:
+        simulate(sc, runner=runner)
+    res = e.value.result
+    assert len(res.runs["dmc"].t_s) == 0 and runner.cycles == 0
+    m = res.metrics
+    assert m["status"] == "failed" and m["samples"] == 0 and m["controllers"]["dmc"]["samples"] == 0
+    assert "relative_position_error_mm" not in m["controllers"]["dmc"]  # no metric computed on samples never observed
+    problems = write_outputs(res, ResultDir(tmp_path / "out", command="test"), figures=True, report=True)
+    assert len(problems) == 1 and "no sample was recorded" in problems[0]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith(".")) == ["metrics.json", "scenario.json"]
+
+
 def _loaded() -> bool:
     return os.getloadavg()[0] > (os.cpu_count() or 1)
 

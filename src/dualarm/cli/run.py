@@ -94,10 +94,15 @@ def write_outputs(result, out: ResultDir, figures: bool, report: bool = False, e
     from dualarm.report.timeseries import write_timeseries
 
     problems: list[str] = []
+    empty = all(len(r.t_s) == 0 for r in result.runs.values())  # stopped before its first sample (a robot lost on the approach)
+    if empty:
+        problems.append("no sample was recorded (the run stopped before its first sample): timeseries.csv, the figures and "
+                        "report.html not written; metrics.json says why")
+        figures = report = False
     with out.writing() as tmp:
         (tmp / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n", encoding="utf-8")
         (tmp / "scenario.json").write_text(result.scenario.model_dump_json(indent=2) + "\n", encoding="utf-8")
-        if result.scenario.outputs.timeseries:
+        if result.scenario.outputs.timeseries and not empty:
             write_timeseries(result, tmp / "timeseries.csv")
         events = [dict(e, controller=name) for name, r in result.runs.items() for e in getattr(r, "events", [])]
         if any(getattr(r, "supervisor_state", None) is not None for r in result.runs.values()):  # faults, the supervisor

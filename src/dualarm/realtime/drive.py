@@ -103,7 +103,7 @@ class RealTimeRunner:
             try:
                 self.approach_s = approach((self.master, self.slave), (st.q_m.copy(), st.q_s.copy()), T, self.approach_speed_rad_s, clock=clock)
             except RobotLost as exc:
-                return self._lost(exc, 0, st, name)
+                return self._lost(exc, 0, st, name, approaching=True)
         if self.on_start is not None:
             self.on_start()
         gc_was = gc.isenabled()
@@ -180,8 +180,8 @@ class RealTimeRunner:
             self.cycles = k + 1
         return loop.OK  # pragma: no cover - the loop returns at k == K_run
 
-    def _lost(self, exc: RobotLost, rows: int, st, name: str) -> int:
-        """The protective stop: every robot still there is stopped (``stop``, else ``close``), the rows so far kept.
+    def _lost(self, exc: RobotLost, rows: int, st, name: str, approaching: bool = False) -> int:
+        """The protective stop: every robot still there is stopped (``stop``, else ``close``), the rows so far kept (none on the approach).
 
         :attr:`stopped_at` is when the stop commands are done; letting go of
         the robots (``close``, the lost one's connection) comes after it.
@@ -195,10 +195,11 @@ class RealTimeRunner:
         self.stopped_at = time.monotonic()
         self.cycles = rows
         T = self.period_s
-        msg = f"{name}: protective stop at sample {rows} (t={rows * T:.3f} s): {exc}"
+        where = "during the approach to the start, before the first sample" if approaching else f"at sample {rows} (t={rows * T:.3f} s)"
+        msg = f"{name}: protective stop {where}: {exc}"
         self.failure = {"controller": name, "error": msg, "sample": rows, "time_s": rows * T, "kind": "robot_lost",
                         "cause": str(exc), "stop_s": float(self.stopped_at - self.lost_at)}
-        st.fail[0] = max(rows, 1)
+        st.fail[0] = rows
         return loop.STOPPED
 
     def timing(self) -> dict:

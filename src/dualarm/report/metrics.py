@@ -133,7 +133,14 @@ def _ratio(a, b) -> float | None:
 
 
 def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
-    """Metrics of one controller's :class:`~dualarm.sim.result.ControllerRun`."""
+    """Metrics of one controller's :class:`~dualarm.sim.result.ControllerRun`.
+
+    A run with no sample (a robot lost before the real-time loop's first cycle)
+    has no metrics: ``{"samples": 0, "no_samples": why, "failure": ...}``.
+    """
+    if len(run.t_s) == 0:
+        return {"samples": 0, "no_samples": "no sample was recorded (the run stopped before its first sample)", "sensor": dict(run.sensor_stats),
+                "outputs": run.outputs, **({"failure": dict(run.failure)} if run.failure is not None else {})}
     axes = {
         name: axis_metrics(run.t_s, run.reference[:, i], run.actual[:, i], transient_s, unit_m)
         for i, name in enumerate("xyz")
@@ -205,7 +212,7 @@ def compute_metrics(result) -> dict:
             "overshoot": "fraction of the initial step",
             "orientation": "deg",
         },
-        "samples": int(max(len(r.t_s) for r in result.runs.values()) - 1),
+        "samples": int(max(max(len(r.t_s) for r in result.runs.values()) - 1, 0)),
         "period_s": float(sc.timing.period_s),
         "transient_s": float(tr),
         "controllers": controllers,
@@ -226,10 +233,10 @@ def compute_metrics(result) -> dict:
         return out
     claims = {"x_band_paper_units": 0.05, "x_target_paper_units": 0.005}
     for name, m in controllers.items():
-        x = m["axes"]["x"]["max_abs_error_after_transient"]
+        x = m["axes"]["x"]["max_abs_error_after_transient"] if "axes" in m else None
         claims[f"{name}_x_within_band"] = bool(x is not None and x <= 0.05)
         claims[f"{name}_x_within_target"] = bool(x is not None and x <= 0.005)
-    if "dmc" in controllers and "pid" in controllers and "axes" in controllers["pid"]:
+    if "dmc" in controllers and "pid" in controllers and "axes" in controllers["pid"] and "axes" in controllers["dmc"]:
         rms = [(controllers["dmc"]["axes"][a]["rms_error"], controllers["pid"]["axes"][a]["rms_error"]) for a in "xyz"]
         claims["dmc_beats_pid_rms"] = all(d is not None and p is not None and d < p for d, p in rms)
     out["claims"] = claims
@@ -261,6 +268,8 @@ def run_warnings(result, controllers: dict, transient_s: float) -> list[str]:
         path_speed = float(np.linalg.norm(np.diff(cell.master_plan[:, :3, 3], axis=0), axis=1).max()) / T
     for name, run in result.runs.items():
         m = controllers[name]
+        if m.get("samples") == 0:  # nothing recorded: nothing to warn of (its failure says why)
+            continue
         s = run.sensor_stats
         acq = int(s.get("acquired", 0))
         if acq:

@@ -112,7 +112,7 @@ def versions() -> dict:
     return v
 
 
-def results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines=None) -> str:
+def results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines=None, phys_lines=None) -> str:
 
     md = [
         "# Benchmark: our DMC / QDMC against the usual tools",
@@ -165,6 +165,8 @@ def results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines=None) 
     ]
     if paper:
         md += ["## The paper scenario end to end", "", "```", *paper_lines(paper), "```", ""]
+    if phys_lines:
+        md += ["## The paper scenario on the physics plant end to end (paper-dynamics)", "", "```", *phys_lines, "```", ""]
     md += ["## Notes", ""]
     md += notes(meta, rows, eq, missing, paper)
     md += ["", "## Versions", "", ", ".join(f"{k} {v}" for k, v in meta["versions"].items() if v), ""]

@@ -37,6 +37,7 @@ from equivalence import unconstrained_first_moves
 from harness import LABEL, close_loop, have, iteration_stats, quiet_stdout, stats
 from limits_entry import joint_limit_entries, presets_end_to_end
 from paper_entry import paper_scenario
+from physics_entry import physics_lines, physics_plant
 from peers_mpc import DoMPC, PyControlMPC
 from peers_qp import CvxpyOSQP, DaqpModel, DaqpSolve, OSQPDirect
 from peers_textbook import TextbookDMC
@@ -63,7 +64,7 @@ from problem import (
 from report import equivalence_lines, limits_lines, paper_lines, results_md, table, versions
 
 # ------------------------------------------------------------------ main
-ENTRIES = ["dmc", "textbook", "qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control", "paper", "limits"]
+ENTRIES = ["dmc", "textbook", "qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control", "paper", "limits", "physics"]
 LIB = {"osqp": ["osqp"], "osqp-loose": ["osqp"], "cvxpy": ["cvxpy", "osqp"], "do-mpc": ["do_mpc", "casadi"], "python-control": ["control"], "daqp": ["daqp"], "daqp-model": ["daqp"]}
 CONSTRAINED = {"qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control"}
 
@@ -114,6 +115,7 @@ def _main(args) -> int:
     if smoke and not args.only:
         names.remove("paper")
         names.remove("limits")  # the joint-speed-limited QDMC on paper-orientation: minutes, not a smoke test
+        names.remove("physics")  # paper-dynamics end to end, repeated: a benchmark, not a smoke test
         names.remove("python-control")  # 35 s a step
     n = 5 if smoke else args.samples
     missing = {}
@@ -137,7 +139,7 @@ def _main(args) -> int:
     setup_s: dict = {}
     DMC(a, P, M, Q=Q_W, R=R_W).step(np.zeros(NAX), r[1 : 1 + P])  # warm-up (first LAPACK calls), so set-up times compare
     load_start = os.getloadavg()
-    for nm in [x for x in names if x not in ("paper", "limits")]:
+    for nm in [x for x in names if x not in ("paper", "limits", "physics")]:
         t0 = time.perf_counter()
         ctrl = build(nm, a, r)
         setup_s[nm] = time.perf_counter() - t0
@@ -166,6 +168,7 @@ def _main(args) -> int:
     if "limits" in names:
         lim = joint_limit_entries(repeats=2 if smoke else 5, check_daqp=not smoke)
         presets = None if smoke else presets_end_to_end()
+    physics = physics_plant(repeats=3 if smoke else 7) if "physics" in names else None
     load_end = os.getloadavg()
 
     # -------------------------------------------------------------- report
@@ -190,6 +193,10 @@ def _main(args) -> int:
     if lim_lines:
         print()
         print("\n".join(lim_lines))
+    phys_lines = physics_lines(physics) if physics else []
+    if phys_lines:
+        print()
+        print("\n".join(phys_lines))
     print(f"\nload average (1, 5, 15 min): {' '.join(f'{v:.1f}' for v in load_start)} at the start, "
           f"{' '.join(f'{v:.1f}' for v in load_end)} at the end ({os.cpu_count()} cores)")
     for nm, libs in missing.items():
@@ -204,9 +211,9 @@ def _main(args) -> int:
             "P": P, "M": M, "N": N_MODEL, "Q": Q_W, "R": R_W, "du_max": DU_MAX, "u_box": [U_MIN, U_MAX],
             "osqp_settings": OSQP_SETTINGS, "entries": names, "skipped": missing, "versions": vers,
             "load_average": {"start": list(load_start), "end": list(load_end)}, "cpus": os.cpu_count()}
-    out = {"meta": meta, "results": rows, "equivalence": eq, "paper_scenario": paper, "joint_speed_limits": lim, "constrained_presets": presets}
+    out = {"meta": meta, "results": rows, "equivalence": eq, "paper_scenario": paper, "joint_speed_limits": lim, "constrained_presets": presets, "physics_plant": physics}
     (HERE / "results.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
-    (HERE / "RESULTS.md").write_text(results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines) + "\n")
+    (HERE / "RESULTS.md").write_text(results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines, phys_lines) + "\n")
     print(f"\nwrote {HERE / 'results.json'} and {HERE / 'RESULTS.md'}")
     import sweep_bench  # the sweep entries: a section of their own in RESULTS.md (rerun on a full run, else kept)
 

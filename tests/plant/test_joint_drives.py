@@ -97,3 +97,21 @@ def test_bad_settings_name_their_field(puma):
         PhysicsArm(dyn, 1e-3, arm.q_home, drive="magic")
     with pytest.raises(ConfigError, match="plant.substeps"):
         PhysicsArm(dyn, 1e-3, arm.q_home, substeps=0)
+
+
+def test_a_fresh_arm_runs_as_a_newly_built_one_and_row_0_holds_the_arm(puma):
+    """fresh() shares the compiled model, not the state: stepped alike, it and a new arm agree bit for bit, the template untouched;
+    at rest the torque is the holding torque g(q) under both drives (the computed-torque drive's too, not 0)."""
+    arm, dyn = puma
+    q0 = arm.q_home
+    qc = q0 + np.radians([2.0, -3.0, 4.0, 1.0, -1.0, 1.0])
+    for drive in ("pd", "computed_torque"):
+        tpl = PhysicsArm(dyn, 1e-3, q0, substeps=2, drive=drive)
+        g = tpl.gravity(q0)
+        assert np.allclose(tpl.torque, g, rtol=1e-12, atol=1e-12) and abs(g[1]) > 10.0, drive
+        a, b = tpl.fresh(), PhysicsArm(dyn, 1e-3, q0, substeps=2, drive=drive)
+        assert a.model is tpl.model and a.data is not tpl.data
+        for _ in range(50):
+            qa, qb = a.step(qc), b.step(qc)
+            assert np.array_equal(qa, qb) and np.array_equal(a.torque, b.torque), drive
+        assert np.array_equal(tpl.q, q0) and not np.array_equal(a.q, q0)

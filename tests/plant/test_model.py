@@ -128,3 +128,36 @@ def test_free_swing_without_friction_conserves_energy():
     assert spread < 1e-9 * abs(e0)  # measured 4e-14 relative
     # the plant's energy is MuJoCo's own (potential + kinetic, armature included)
     assert abs(phys.energy() - float(np.sum(phys.data.energy))) < 1e-9 * abs(phys.energy())
+
+
+def test_an_inertia_that_is_not_positive_semidefinite_warns_naming_the_arm_and_link():
+    """The compiled model's only change to the data is a floor; a negative principal moment (not physical) warns, a zero one does not."""
+    import warnings
+
+    dyn = arm_dynamics(Arm("Puma560"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the toolbox's Puma (link 1: Ixx = Izz = 0) builds without a warning
+        build_model(dyn, 1e-3, name="slave (Puma560)")
+    inertia = np.array(dyn.inertia, dtype=float)
+    inertia[2] = np.diag([0.3, 0.2, -0.05])
+    with pytest.warns(UserWarning, match=r"slave \(Puma560\): link 3's inertia is not positive semi-definite"):
+        build_model(replace(dyn, inertia=inertia), 1e-3, name="slave (Puma560)")
+
+
+def test_the_kernel_checks_mujocos_library(monkeypatch, tmp_path):
+    """The C library the kernel calls is the bindings' own release (a clear ImportError naming both otherwise), and one is found."""
+    from dualarm.plant import _mj_kernel
+
+    lib = _mj_kernel._library()
+    assert lib.mj_versionString().decode() == mujoco.__version__ == _mj_kernel.PINNED_MUJOCO
+    monkeypatch.setattr(mujoco, "__version__", "0.0.1")
+    with pytest.raises(ImportError, match=rf"is MuJoCo {_mj_kernel.PINNED_MUJOCO} but the mujoco bindings are 0\.0\.1"):
+        _mj_kernel._library()
+
+    def no_proc(*a, **k):
+        raise OSError("no /proc")
+
+    monkeypatch.setattr(_mj_kernel, "open", no_proc, raising=False)
+    monkeypatch.setattr(mujoco, "__file__", str(tmp_path / "__init__.py"))
+    with pytest.raises(ImportError, match="no libmujoco beside the mujoco bindings"):
+        _mj_kernel._library_path()

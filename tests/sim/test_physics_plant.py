@@ -74,3 +74,28 @@ def test_scenario_dynamics_replace_the_models_and_say_so():
     # the UR5's estimated cylinders follow the new masses: I scales with m
     ref = arm_dynamics(Arm("UR5"))
     assert np.allclose(dyn.inertia[1] / 2.0, ref.inertia[1] / ref.mass[1], rtol=1e-12)
+
+
+def test_the_masters_run_replayed_in_the_loop_is_its_drive_stepped_and_the_kept_arms_change_nothing():
+    """The master's run (computed once per cell, sim.physics_stage.master_run) equals stepping its drive period by period
+    (PhysicsArm.step, bit for bit) and is what the loop records; a second simulate() (arms and run kept) and one with
+    nothing kept (uncached) give the same records bit for bit."""
+    from dualarm.sim.cell_cache import cell_for, uncached
+    from dualarm.sim.physics_stage import CellPhysics, _build_arm
+
+    sc = load_scenario("paper-dynamics").with_overrides({"timing.samples": 200, "dmc.model_length": 150, "run.controllers": ["dmc"]})
+    cell, _ = cell_for(sc)
+    ph = CellPhysics(cell)
+    m = _build_arm(cell, "master", cell.q_master_plan[0])
+    for k in range(200):
+        m.step(ph.m_target[k], ph.m_ff[k])
+        assert np.array_equal(m.q, ph.m_run[0, k + 1]) and np.array_equal(m.qd, ph.m_run[1, k + 1]), k
+        assert np.array_equal(m.torque, ph.m_run[2, k + 1]), k
+    assert np.abs(ph.m_run[1, 200]).max() > 0.1  # it moved
+    runs = [simulate(sc).runs["dmc"], simulate(sc).runs["dmc"]]
+    with uncached():
+        runs.append(simulate(sc).runs["dmc"])
+    assert np.array_equal(runs[0].q_master, ph.m_run[0, :201]) and np.array_equal(runs[0].torque_master, ph.m_run[2, :201])
+    for r in runs[1:]:
+        for f in ("actual", "command", "q_slave", "q_master", "torque_slave", "torque_master"):
+            assert np.array_equal(getattr(runs[0], f), getattr(r, f)), f

@@ -7,8 +7,12 @@ C library (``mj_step``; for the computed-torque drive ``mj_step1``,
 LLVM's JIT once per process from the very library the Python bindings
 loaded, and the calls are emitted by intrinsics, so the kernel caches like
 any other (a ctypes pointer in the kernel would not).  The model and data
-are passed as their addresses (``MjModel._address``), their arrays as the
-bindings' NumPy views of MjData's own memory.
+are passed as their addresses (``MjModel._address``, :func:`addresses`),
+their arrays as the bindings' NumPy views of MjData's own memory.  At
+import the library the bindings loaded is found (the process's memory map,
+else beside the bindings) and must be the bindings' own release
+(ImportError otherwise, naming both; a release other than the pinned
+:data:`PINNED_MUJOCO` warns).
 
 :class:`~dualarm.plant.physics.PhysicsArm` calls it from Python and the
 closed loop (:func:`dualarm.sim.loop.actuate`) from compiled code: one
@@ -18,23 +22,58 @@ implementation, both runners (fused and stepwise agree bit for bit).
 from __future__ import annotations
 
 import ctypes
-import glob
 import os
+import warnings
 
 import mujoco
+import numpy as np
 from llvmlite import binding as llvm_binding
 from llvmlite import ir
 from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+#: the MuJoCo release the kernel is built and tested against (pyproject's pin)
+PINNED_MUJOCO = "4.0.1"
+
+
+def _library_path() -> str:
+    """The libmujoco the bindings loaded (from the process's memory map), else the one beside them."""
+    try:
+        with open("/proc/self/maps") as f:
+            for line in f:
+                path = line.rsplit(None, 1)[-1]
+                if "libmujoco" in os.path.basename(path) and os.path.isfile(path):
+                    return path
+    except OSError:  # pragma: no cover - no /proc (macOS)
+        pass
+    here = os.path.dirname(mujoco.__file__)
+    for name in (f"libmujoco.so.{mujoco.__version__}", f"libmujoco.{mujoco.__version__}.dylib", "libmujoco.so", "libmujoco.dylib"):
+        if os.path.isfile(os.path.join(here, name)):
+            return os.path.join(here, name)
+    raise ImportError(f"the physics plant calls MuJoCo's C library, and there is no libmujoco beside the mujoco bindings in {here}: "
+                      f"reinstall mujoco=={PINNED_MUJOCO}")
+
 
 def _library() -> ctypes.CDLL:
-    here = os.path.dirname(mujoco.__file__)
-    found = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib")))
-    if not found:  # pragma: no cover - a mujoco wheel without its shared library beside the bindings
-        raise ImportError(f"no libmujoco in {here}")
-    return ctypes.CDLL(found[0])
+    """MuJoCo's C library, checked: the same release as the bindings (whose model and data addresses it is given)."""
+    path = _library_path()
+    lib = ctypes.CDLL(path)
+    lib.mj_versionString.restype = ctypes.c_char_p
+    version = lib.mj_versionString().decode()
+    if version != mujoco.__version__:
+        raise ImportError(f"{path} is MuJoCo {version} but the mujoco bindings are {mujoco.__version__}: reinstall mujoco=={PINNED_MUJOCO}")
+    if version != PINNED_MUJOCO:
+        warnings.warn(f"MuJoCo {version} installed, the physics plant is tested with {PINNED_MUJOCO} (pinned): numbers may differ", stacklevel=2)
+    if not hasattr(mujoco.MjModel, "_address") or not hasattr(mujoco.MjData, "_address"):  # pragma: no cover - other bindings
+        raise ImportError(f"the mujoco bindings {mujoco.__version__} do not expose MjModel._address / MjData._address: "
+                          f"reinstall mujoco=={PINNED_MUJOCO}")
+    return lib
+
+
+def addresses(model, data):
+    """(model, data) addresses as the kernel takes them: int64 [2], from the bindings' ``_address``."""
+    return np.array([model._address, data._address], dtype=np.int64)
 
 
 _lib = _library()
@@ -114,4 +153,18 @@ def arm_period(addr, ctrl, qpos, qvel, bias, q_set, tau_ff, cfg, acc, tau):  # p
         _mj_step2(m, d)
 
 
-__all__ = ["arm_period"]
+@njit(cache=True, nogil=True)
+def arm_run(addr, ctrl, qpos, qvel, bias, frc, q_set, tau_ff, cfg, acc, tau, out):  # pragma: no cover - compiled
+    """Periods 0..n-2 of :func:`arm_period` with set-points ``q_set[k]`` and feedforward ``tau_ff[k]``; ``out`` (3, n, nq):
+    qpos, qvel and ``frc`` (the data's qfrc_actuator) at the start (row 0) and after each period."""
+    n = out.shape[1]
+    for k in range(n):
+        if k > 0:
+            arm_period(addr, ctrl, qpos, qvel, bias, q_set[k - 1], tau_ff[k - 1], cfg, acc, tau)
+        for i in range(qpos.shape[0]):
+            out[0, k, i] = qpos[i]
+            out[1, k, i] = qvel[i]
+            out[2, k, i] = frc[i]
+
+
+__all__ = ["PINNED_MUJOCO", "addresses", "arm_period", "arm_run"]

@@ -32,10 +32,16 @@ Iyy exceeds Ixx + Izz, and the UR10's link 5): the text carries a feasible
 one (the two smaller principal moments raised) and :func:`build_model`
 writes every link's exact principal moments and axes into the compiled
 model, where nothing checks them (the dynamics then equal the toolbox's,
-tested); ``regularised`` lists the links whose text inertia was raised.
+tested); ``regularised`` lists the links whose text inertia was raised.  The
+compiled model's only changes to the data are the floors
+:data:`INERTIA_FLOOR` and :data:`MASS_FLOOR` (a principal moment of 0, a
+massless link); an inertia with a negative principal moment (not physical)
+warns, naming the arm and the link.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
@@ -45,6 +51,10 @@ import numpy as np
 STICTION_IMPEDANCE = "0.999 0.999 0.001 0.5 2"
 #: physics integrators the scenario may name (MuJoCo's)
 INTEGRATORS = ("implicitfast", "Euler", "implicit", "RK4")
+#: the least principal moment (kg m^2) and mass (kg) a moving link gets in the compiled model: a moment of 0
+#: (the toolbox's Puma link 1 has only Iyy) or a massless link is raised to it, which changes no dynamics
+#: measurably (the mass matrix equals the toolbox's to 1e-9, tested); a negative moment warns
+INERTIA_FLOOR, MASS_FLOOR = 1e-12, 1e-9
 
 
 def _rx(t):
@@ -145,7 +155,7 @@ def arm_mjcf(dyn, timestep_s: float, integrator: str = "implicitfast", friction:
         R = C[:3, :3]
         Ib = R @ I @ R.T
         com = C[:3, :3] @ dyn.com[i] + C[:3, 3]
-        mass = max(float(dyn.mass[i]), 1e-9)  # MuJoCo wants a moving body to have mass; 1 ug changes nothing measurable
+        mass = max(float(dyn.mass[i]), MASS_FLOOR)  # MuJoCo wants a moving body to have mass
         full = [Ib[0, 0], Ib[1, 1], Ib[2, 2], Ib[0, 1], Ib[0, 2], Ib[1, 2]]
         kind = "slide" if dyn.prismatic[i] else "hinge"
         lim = float(dyn.torque_limit[i])
@@ -188,13 +198,19 @@ def build_model(dyn, timestep_s: float, integrator: str = "implicitfast", fricti
     m = mujoco.MjModel.from_xml_string(xml)
     for i in range(dyn.n):
         R = joint_transforms(dyn, i)[1][:3, :3]
-        w, q = principal(R @ np.asarray(dyn.inertia[i], dtype=float) @ R.T)
+        I = R @ np.asarray(dyn.inertia[i], dtype=float) @ R.T
+        moments = np.linalg.eigvalsh(0.5 * (I + I.T))
+        lowest = float(moments[0])
+        if lowest < -1e-9 * max(float(moments[-1]), 1e-3):  # beyond rounding
+            warnings.warn(f"{name}: link {i + 1}'s inertia is not positive semi-definite (principal moment {lowest:.3g} kg m^2): "
+                          "its negative moment is set to 0", stacklevel=2)
+        w, q = principal(I)
         b = i + 1  # body 0 is the world
-        m.body_inertia[b] = np.maximum(w, 1e-12)
+        m.body_inertia[b] = np.maximum(w, INERTIA_FLOOR)
         m.body_iquat[b] = q
         m.body_sameframe[b] = 0  # the compiler's shortcut for an inertial frame equal to the body's: no longer true
         m.body_simple[b] = 0
     return m, reg
 
 
-__all__ = ["INTEGRATORS", "STICTION_IMPEDANCE", "arm_mjcf", "build_model", "feasible_inertia", "joint_transforms", "principal", "quaternion"]
+__all__ = ["INERTIA_FLOOR", "INTEGRATORS", "MASS_FLOOR", "STICTION_IMPEDANCE", "arm_mjcf", "build_model", "feasible_inertia", "joint_transforms", "principal", "quaternion"]

@@ -33,13 +33,14 @@ physics step: each joint then is exactly the kinematic plant's servo
 
 from __future__ import annotations
 
+import copy
 import math
 
 import mujoco
 import numpy as np
 
 from dualarm.errors import ConfigError
-from dualarm.plant._mj_kernel import arm_period
+from dualarm.plant._mj_kernel import addresses, arm_period
 from dualarm.plant.mjcf import build_model
 
 DRIVES = ("pd", "computed_torque")
@@ -56,7 +57,7 @@ class PhysicsArm:
     """
 
     def __init__(self, dyn, period_s: float, q_home, substeps: int = 2, integrator: str = "implicitfast", bandwidth_hz: float = 8.0,
-                 damping: float = 0.7, friction: bool = True, drive: str = "pd"):
+                 damping: float = 0.7, friction: bool = True, drive: str = "pd", name: str = "arm"):
         if drive not in DRIVES:
             raise ConfigError(f"unknown drive {drive!r}; choose one of {', '.join(DRIVES)}", "plant.drive")
         if int(substeps) < 1:
@@ -67,7 +68,10 @@ class PhysicsArm:
         self.substeps = int(substeps)
         self.drive = drive
         ct = drive == "computed_torque"
-        self.model, self.regularised = build_model(dyn, self.period_s / self.substeps, integrator, friction, gravity_compensation=not ct)
+        self.name = name
+        self.model, self.regularised = build_model(dyn, self.period_s / self.substeps, integrator, friction, name=name,
+                                                   gravity_compensation=not ct)
+        self.q_home = np.array(q_home, dtype=float)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)
         n = self.n
@@ -87,10 +91,28 @@ class PhysicsArm:
             m.actuator_gainprm[:n, 0] = 0.0
             m.actuator_biasprm[:n, :3] = 0.0
         # the compiled period's constants and scratch (see kernel_args)
-        self._addr = np.array([m._address, self.data._address], dtype=np.int64)
         self._cfg = np.array([self.substeps, 1.0 if ct else 0.0, self.wn, self.zeta])
+        self._own_data()
+
+    def _own_data(self) -> None:
+        self._addr = addresses(self.model, self.data)
+        n = self.n
         self._acc, self._tau, self._zeros = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.reset(q_home)
+        self.reset(self.q_home)
+
+    def fresh(self) -> PhysicsArm:
+        """The same arm (its compiled model shared, not copied) with data of its own, at rest at ``q_home``.
+
+        What a new :class:`PhysicsArm` of the same arguments would be, without
+        building and compiling the model again; the model is not changed after
+        construction, so arms from one model may run side by side.
+        """
+        new = copy.copy(self)
+        new.data = mujoco.MjData(self.model)
+        new._scratch = mujoco.MjData(self.model)
+        new._cfg = self._cfg.copy()
+        new._own_data()
+        return new
 
     # ------------------------------------------------------------ state
     @property
@@ -122,6 +144,9 @@ class PhysicsArm:
             d.qvel[:] = np.asarray(qd, dtype=float)
         d.ctrl[: self.n] = d.qpos
         mujoco.mj_forward(self.model, d)
+        if self.drive == "computed_torque":  # the drive holds the arm: its torque is the bias force (gravity at rest)
+            d.ctrl[self.n:] = d.qfrc_bias
+            mujoco.mj_forward(self.model, d)
 
     # ------------------------------------------------------------ dynamics
     def mass_matrix(self, q) -> np.ndarray:

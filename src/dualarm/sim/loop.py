@@ -285,20 +285,16 @@ def _brake(k, pl, st, rc):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _physics(k, pl, st, rc, q_set):  # pragma: no cover - compiled
-    """The physics plant, period k -> k+1 (:func:`~dualarm.plant._mj_kernel.arm_period`): the slave towards ``q_set``,
-    the master to its plan's set-point with the plan's inverse dynamics; joint states into ``st``, torques into ``rc``."""
-    addr = pl.ph_addr
-    for a in range(2):
-        v = st.ph_s if a == 0 else st.ph_m
-        if a == 0:
-            arm_period(addr[0:2], v[0], v[1], v[2], v[3], q_set, st.ph_zero, pl.ph_cfg[0], st.ph_acc, st.ph_tau)
-            q, qd, tau = st.q_s, st.qd_s, rc.tau_s[k + 1]
-        else:
-            arm_period(addr[2:4], v[0], v[1], v[2], v[3], pl.m_target[k], pl.m_ff[k], pl.ph_cfg[1], st.ph_acc, st.ph_tau)
-            q, qd, tau = st.q_m, st.qd_m, rc.tau_m[k + 1]
-        _copy_rows(v[1], q)
-        _copy_rows(v[2], qd)
-        _copy_rows(v[4], tau)
+    """The physics plant, period k -> k+1: the slave towards ``q_set`` (:func:`~dualarm.plant._mj_kernel.arm_period`),
+    the master from its run (its drive follows the plan whatever the slave does: computed once per cell by the
+    same kernel, :func:`dualarm.sim.physics_stage.master_run`); joint states into ``st``, the slave's torques into ``rc``."""
+    v = st.ph_s
+    arm_period(pl.ph_addr, v[0], v[1], v[2], v[3], q_set, st.ph_zero, pl.ph_cfg, st.ph_acc, st.ph_tau)
+    _copy_rows(v[1], st.q_s)
+    _copy_rows(v[2], st.qd_s)
+    _copy_rows(v[4], rc.tau_s[k + 1])
+    _copy_rows(pl.m_run[0, k + 1], st.q_m)
+    _copy_rows(pl.m_run[1, k + 1], st.qd_m)
 
 
 @njit(cache=True, nogil=True, _nrt=False)

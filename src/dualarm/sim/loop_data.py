@@ -51,10 +51,10 @@ Plan = namedtuple(
         # the supervisor region: the laser's fault modes by sample, latency by acquisition (samples), the supervisor's settings,
         # the gate's plan transient rate by sample (n, 3) m/s
         "laser_mode", "lat_acq", "sup_cfg", "sup_tr",
-        # the physics plant (plant.kind = "mujoco"; dummies otherwise): [slave model, slave data, master model,
-        # master data] addresses, each arm's period settings (2, 4) (plant._mj_kernel.arm_period's cfg), the
-        # master's set-points and feedforward by period (n, 6)
-        "ph_addr", "ph_cfg", "m_target", "m_ff",
+        # the physics plant (plant.kind = "mujoco"; dummies otherwise): [slave model, slave data] addresses, the
+        # slave's period settings (4,) (plant._mj_kernel.arm_period's cfg), the master's run (3, n, 6): joint
+        # positions, velocities and torques by sample (sim.physics_stage.master_run)
+        "ph_addr", "ph_cfg", "m_run",
     ],
 )
 #: what changes during a run
@@ -70,8 +70,8 @@ State = namedtuple(
         "fail", "steps",  # why a run stopped; controller steps taken
         "laser_last", "sup",  # the supervisor region: the laser's last frame (a frozen laser repeats it), the supervisor's state,
         "sup_J", "sup_JJ", "sup_q", "sup_b3",  # and scratch: the command check's (Jacobian (6, n), 6x6, a posture), the gate's bounds
-        # the physics plant: each arm's MjData (ctrl, qpos, qvel, qfrc_bias, qfrc_actuator), its own memory; scratch
-        "ph_s", "ph_m", "ph_acc", "ph_tau", "ph_zero",
+        # the physics plant: the slave's MjData (ctrl, qpos, qvel, qfrc_bias, qfrc_actuator), its own memory; scratch
+        "ph_s", "ph_acc", "ph_tau", "ph_zero",
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -141,16 +141,14 @@ def _physics_arrays(physics, n: int):
     z = np.zeros
     if physics is None:
         views = (z(12), z(6), z(6), z(6), z(6))
-        return (z(4, dtype=np.int64), z((2, 4)), z((1, 6)), z((1, 6))), (views, views, z(6), z(6), z(6)), (z((1, 6)), z((1, 6)))
-    s, m = physics.slave, physics.master
-    addr = np.concatenate([s.kernel_args[0], m.kernel_args[0]])
-    cfg = np.ascontiguousarray(np.stack([s.kernel_args[5], m.kernel_args[5]]))
-    views = tuple((a.data.ctrl, a.data.qpos, a.data.qvel, a.data.qfrc_bias, a.data.qfrc_actuator) for a in (s, m))
-    tau_s, tau_m = z((n, 6)), z((n, 6))
-    tau_s[0], tau_m[0] = s.data.qfrc_actuator, m.data.qfrc_actuator
-    c = np.ascontiguousarray
-    return ((addr, cfg, c(physics.m_target[:n], dtype=float), c(physics.m_ff[:n], dtype=float)),
-            (views[0], views[1], z(6), z(6), z(6)), (tau_s, tau_m))
+        return (z(2, dtype=np.int64), z(4), z((3, 1, 6))), (views, z(6), z(6), z(6)), (z((1, 6)), z((1, 6)))
+    s = physics.slave
+    a = s.kernel_args
+    views = (s.data.ctrl, s.data.qpos, s.data.qvel, s.data.qfrc_bias, s.data.qfrc_actuator)
+    tau_s = z((n, 6))
+    tau_s[0] = s.data.qfrc_actuator
+    m_run = np.ascontiguousarray(physics.m_run[:, :n], dtype=float)
+    return (a[0], a[5], m_run), (views, z(6), z(6), z(6)), (tau_s, m_run[2].copy())
 
 
 def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) -> tuple[Plan, State, Record]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from dualarm._jitcache import drop_stale
-from dualarm.control._qp_dynamic import gemv, move_update, update_dynamic
+from dualarm.control._qp_dynamic import gemv, move_update, sym_blocks, update_dynamic
 from dualarm.control._qp_solver import (  # noqa: F401 - the solver's names, re-exported for the controller and the tests
     _FM,
     _NV,
@@ -175,9 +175,8 @@ class QDMCPack:
             t[_T_N], t[_T_M], t[_T_CAP], t[_T_R], t[_T_NNZ] = n, m, cap, K.shape[1], d["ccol"].size
             t[_T_MS], t[_T_NCM] = ms, ncm
             t[_T_HINV] = fput(d["Hinv"] if md else np.zeros(1))
-            # the diagonal nu x nu blocks of H^-1 of the moves with dynamic rows (their norms, every G), move-last
-            t[_T_HB] = fput(np.array([d["Hinv"][i * nu : (i + 1) * nu, i * nu : (i + 1) * nu] for i in range(ncm)]).transpose(1, 2, 0)
-                            if md else np.zeros(1))
+            # the diagonal nu x nu blocks of H^-1 of the moves with dynamic rows (their norms, every G), upper triangles
+            t[_T_HB] = fput(sym_blocks(d["Hinv"], nu, ncm) if md else np.zeros(1))
             t[_T_S] = fput(d["S"])
             t[_T_G] = fput(d["G"])
             t[_T_KT] = fput(K)  # (n, r): rows dotted with the gathered error (vectorised reductions)
@@ -193,7 +192,8 @@ class QDMCPack:
             t[_T_L] = fput(np.zeros(cap * cap))
             t[_T_V] = fput(np.zeros(_NV * cap))
             for col in (_T_Y, _T_YU, _T_RAW):
-                t[col] = fput(np.zeros(m))
+                # Y is also update_dynamic's scratch: nu (nu + 1) / 2 floats more
+                t[col] = fput(np.zeros(m + (nu * (nu + 1) // 2 if col == _T_Y else 0)))
             t[_T_LO] = fput(lo0)  # the rows that move with the sample are overwritten every sample
             t[_T_HI] = fput(hi0)
             t[_T_XU] = fput(np.zeros(n))
@@ -374,8 +374,9 @@ def qdmc_kernel(F, I, w2, y):  # pragma: no cover - compiled
             Gm = F[I[_H_GM] : I[_H_GM] + nc * nu].reshape((nc, nu))
             if ms < m and I[_H_GNEW]:
                 ncm = t[_T_NCM]
-                HB = F[t[_T_HB] : t[_T_HB] + nu * nu * ncm].reshape((nu, nu, ncm))
-                update_dynamic(L, V, IW, lo, hi, sig, yv, HB, Gm, F[I[_H_GL] : I[_H_GL] + nc], ms)
+                nsym = nu * (nu + 1) // 2
+                HS = F[t[_T_HB] : t[_T_HB] + nsym * ncm].reshape((ncm, nsym))
+                update_dynamic(L, V, IW, lo, hi, sig, F[t[_T_Y] : t[_T_Y] + m + nsym], HS, Gm, F[I[_H_GL] : I[_H_GL] + nc], ms)
             _row_values_split(chain, rptr, ccol, cval, sig, xu, raw, yu, ms, Gm, nc, nu)
             st, it = dual_solve(S, G, yu, xu, x, raw, chain, rptr, ccol, cval, sig, lo, hi, L, V, IW, yv, itlim,
                                 Hinv, Gm, ms, nc, nu)

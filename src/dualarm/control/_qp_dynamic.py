@@ -18,24 +18,26 @@ from dualarm.control._qp_solver import INF, _remove
 
 
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
-def update_dynamic(L, V, IW, lo, hi, sig, scratch, HB, Gm, g_lim, ms):  # pragma: no cover - compiled
+def update_dynamic(L, V, IW, lo, hi, sig, scratch, HS, Gm, g_lim, ms):  # pragma: no cover - compiled
     """The rows ``|G du(k+i)| <= g`` of one block after G changed: their normalisation and bounds.
 
-    Row ``ms + i * nc + r`` is row r of G (``Gm``, (nc, nu)) on move i, limit
-    ``g_lim[r]``.  Their values are G's own, read from there by
-    :func:`~dualarm.control._qp_factor._row_values_split`, ``_gram`` and
-    ``_dynamic_row``; their sparse entries (cval) are not used.
+    Row ``ms + i * nc + r`` is row r of G (``Gm``, (nc, nu)) on move
+    variable i, limit ``g_lim[r]``.  Their values are G's own, read from
+    there by :func:`~dualarm.control._qp_factor._row_values_split`, ``_gram``
+    and ``_dynamic_row``; their sparse entries (cval) are not used.
 
     The working set (L, V, IW as in :func:`~dualarm.control._qp_solver.dual_solve`)
     first loses its dynamic rows (the factor of the others does not change);
     the solve adds back those that bind, forming their H^-1 rows and Gram
-    entries then.  Cost: nu^2 + nu per row, from ``HB`` (nu, nu, moves):
-    H^-1's diagonal blocks, move-last so that the loops over the moves are
-    contiguous.  ``scratch``: 2 * moves floats.
+    entries then.  A row's squared H^-1 norm ``g' H^-1_ii g`` is one dot
+    product of the nu (nu + 1) / 2 products ``g_j g_l`` (j <= l) with
+    ``HS`` (moves, nu (nu + 1) / 2): the upper triangles of H^-1's diagonal
+    blocks, off-diagonal entries doubled (:func:`sym_blocks`).  ``scratch``:
+    at least nu (nu + 1) / 2 floats.
     """
     m = lo.shape[0]
-    nu, _, ncm = HB.shape
-    nc = Gm.shape[0]
+    ncm, nsym = HS.shape
+    nc, nu = Gm.shape
     cap = L.shape[0]
     W = IW[1 : 1 + cap]
     side = IW[1 + cap : 1 + 2 * cap]
@@ -48,38 +50,40 @@ def update_dynamic(L, V, IW, lo, hi, sig, scratch, HB, Gm, g_lim, ms):  # pragma
             na -= 1
         k -= 1
     IW[0] = na
-    acc = scratch[:ncm]
-    tmp = scratch[ncm : 2 * ncm]
+    gg = scratch[:nsym]
     for r in range(nc):
         g = Gm[r]
-        # nn_i = g' H^-1_ii g for every move i at once (the loops over the moves are contiguous)
-        for i in range(ncm):
-            acc[i] = 0.0
+        p = 0
         for j in range(nu):
-            for i in range(ncm):
-                tmp[i] = 0.0
-            for l in range(nu):
-                gl_ = g[l]
-                Hjl = HB[j, l]
-                for i in range(ncm):
-                    tmp[i] += Hjl[i] * gl_
             gj = g[j]
-            for i in range(ncm):
-                acc[i] += gj * tmp[i]
-        for i in range(ncm):  # 1 / sqrt(nn), 0 for a zero row (it constrains nothing), over contiguous moves
-            nn = acc[i]
-            acc[i] = 1.0 / math.sqrt(nn) if nn > 1e-300 else 0.0
+            for l in range(j, nu):
+                gg[p] = gj * g[l]
+                p += 1
         lim = g_lim[r]
         for i in range(ncm):
+            Hi = HS[i]
+            nn = 0.0
+            for q in range(nsym):
+                nn += Hi[q] * gg[q]
             d = ms + i * nc + r
-            sg = acc[i]
-            sig[d] = sg
-            if sg > 0.0:
+            if nn > 1e-300:  # 1 / sqrt(nn); a zero row constrains nothing
+                sg = 1.0 / math.sqrt(nn)
+                sig[d] = sg
                 lo[d] = -lim * sg
                 hi[d] = lim * sg
             else:
+                sig[d] = 0.0
                 lo[d] = -INF
                 hi[d] = INF
+
+
+def sym_blocks(Hinv, nu: int, ncm: int):
+    """HS (ncm, nu (nu + 1) / 2) for :func:`update_dynamic`: the upper triangle of each diagonal nu x nu block of H^-1, off-diagonal entries doubled."""
+    import numpy as np
+
+    iu, ju = np.triu_indices(nu)
+    w = np.where(iu == ju, 1.0, 2.0)
+    return np.array([Hinv[i * nu : (i + 1) * nu, i * nu : (i + 1) * nu][iu, ju] * w for i in range(ncm)])
 
 
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
@@ -119,27 +123,59 @@ def gemv(K, e, x):  # pragma: no cover - compiled
         i += 1
 
 
+@njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM, inline="always")
+def _add3(po, aT, o, N, ja, jb, jc, da, db, dc, k):  # pragma: no cover - compiled
+    """po += the first k (1-3) of aT[ja] da, aT[jb] db, aT[jc] dc on output o's rows: one pass over po."""
+    a0 = aT[ja, o * N : (o + 1) * N]
+    if k == 1:
+        for r in range(N):
+            po[r] += a0[r] * da
+        return
+    a1 = aT[jb, o * N : (o + 1) * N]
+    if k == 2:
+        for r in range(N):
+            po[r] += a0[r] * da + a1[r] * db
+        return
+    a2 = aT[jc, o * N : (o + 1) * N]
+    for r in range(N):
+        po[r] += a0[r] * da + a1[r] * db + a2[r] * dc
+
+
 @njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FM)
 def move_update(pred, aT, anz, du, ny, N):  # pragma: no cover - compiled
     """pred += A du: the move du (nu,) on the output-major prediction (aT[j, o * N + i] = a[i, o, j]).
 
     A kernel of its own, on one output's contiguous rows at a time: written
     inside :func:`~dualarm.control._qp.qdmc_kernel` the loop ran scalar (12 us for the 6D pose's
-    300 x 6 x 6 instead of 3.6 us, measured).
+    300 x 6 x 6 instead of 3.6 us, measured).  Per output, the inputs that
+    move it (anz, du != 0) are added three at a time, one pass over the
+    output's rows each (one pass per input before: 2.5-3.0 us instead of
+    2.0 us for the pose, measured at load 4).
     """
-    for j in range(du.shape[0]):
-        d = du[j]
-        if d != 0.0:
-            aj = aT[j]
-            for o in range(ny):
-                if anz[j * ny + o]:
-                    po = pred[o * N : (o + 1) * N]
-                    ao = aj[o * N : (o + 1) * N]
-                    for r in range(N):
-                        po[r] += ao[r] * d
+    nu = du.shape[0]
+    for o in range(ny):
+        po = pred[o * N : (o + 1) * N]
+        k = 0
+        ja = jb = 0
+        da = db = 0.0
+        for j in range(nu):
+            d = du[j]
+            if d == 0.0 or not anz[j * ny + o]:
+                continue
+            if k == 0:
+                ja, da = j, d
+                k = 1
+            elif k == 1:
+                jb, db = j, d
+                k = 2
+            else:
+                _add3(po, aT, o, N, ja, jb, j, da, db, d, 3)
+                k = 0
+        if k > 0:
+            _add3(po, aT, o, N, ja, jb, jb, da, db, 0.0, k)
 
 
-__all__ = ["gemv", "move_update", "update_dynamic"]
+__all__ = ["gemv", "move_update", "sym_blocks", "update_dynamic"]
 
 # update_dynamic calls the solver's kernels: a change there must recompile it
 drop_stale(update_dynamic, __file__, ["control/_qp_solver.py", "control/_qp_factor.py"])

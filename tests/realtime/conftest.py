@@ -47,10 +47,12 @@ class URPair:
             [sys.executable, "-m", "dualarm.cli", "emulate-robot", "--host", host, "--scenario", str(SCENARIO), "--arm", arm],
             env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
-    def ensure(self) -> URPair:
-        """Both emulators up (started at once, then each waited for: its ready line comes once its ports are bound)."""
+    def ensure(self, *arms: str) -> URPair:
+        """The emulators of ``arms`` (default both) up: started at once, then each waited for (its ready line comes once its ports
+        are bound).  A test that needs one arm asks for it alone: a start is ~10 s on a loaded machine (the toolbox's import)."""
+        want = arms or ("master", "slave")
         todo = [(h, a) for h, a in ((self.master_host, "master"), (self.slave_host, "slave"))
-                if h not in self.procs or self.procs[h].poll() is not None]
+                if a in want and (h not in self.procs or self.procs[h].poll() is not None)]
         for h, a in todo:
             self._spawn(h, a)
         for h, _ in todo:

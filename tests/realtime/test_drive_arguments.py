@@ -35,6 +35,16 @@ def test_a_laser_faster_than_the_interface_is_named(tmp_path, capsys):
     assert rc == 2 and len(err) == 1 and "sensor.rate_hz" in err[0] and "500 Hz" in err[0], err
 
 
+def test_a_laser_between_the_interface_samples_is_named(tmp_path, capsys):
+    """A 0.5 ms plant and a 200 Hz laser: every other frame between two 2 ms cycles, where drive reads no joints."""
+    f = tmp_path / "s.toml"
+    f.write_text('extends = "seam-line"\n[timing]\nperiod_s = 0.002\n[plant]\nperiod_s = 0.0005\n[sensor]\nrate_hz = 200.0\n')
+    rc = main(["drive", str(f), *GOOD, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "sensor.rate_hz" in err[0] and "falls between them" in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize(
     "args, option, text",
     [

@@ -22,7 +22,7 @@ def test_ur_rtde_streams_servoj_to_the_emulator(ur_pair):
     from dualarm.sim.cell import build_cell
 
     q_start = build_cell(load_scenario(ur_pair.scenario).with_overrides({"timing.period_s": 0.002})).q_slave_home
-    ur_pair.ensure()
+    ur_pair.ensure("slave")  # (the master, killed by the drive tests, is not restarted for this)
     host = ur_pair.slave_host
     recv = rtde_receive.RTDEReceiveInterface(host)
     ctrl = rtde_control.RTDEControlInterface(host)

@@ -75,3 +75,62 @@ def test_physics_plant_periods_of_s_substeps_are_n_s_substeps():
     b = simulate(_paper(**base, **{"plant.substeps": 1, "plant.period_s": 0.001}), engine="stepwise")
     for f in FIELDS + ("torque_slave", "torque_master"):
         assert np.array_equal(getattr(a.runs["dmc"], f), getattr(b.runs["dmc"], f)), f
+
+
+def _between(**over):
+    """seam-line at a 4 ms controller, 1 ms plant, 100 Hz laser: every 10 plant periods, every other frame half-way between two samples."""
+    base = {"timing.period_s": 0.004, "plant.period_s": 0.001, "sensor.rate_hz": 100.0, "path.start_mm": [0.0, -5.0, 0.0],
+            "path.end_mm": [0.0, 5.0, 0.0], "run.controllers": ["dmc"]}
+    return load_scenario("seam-line").with_overrides({**base, **over})
+
+
+def test_laser_grid_is_the_plants():
+    from dualarm.sim._laser_between import laser_grid
+
+    assert laser_grid(100.0, 0.004, 4, 2) == (10, True)  # 10 ms: 2.5 control periods (on the control grid: 8 ms, 125 Hz)
+    assert laser_grid(50.0, 0.002, 2, 10) == (20, False)  # 20 ms: every 10th sample, as without plant periods
+    assert laser_grid(300.0, 0.001, 1, 3) == (3, False)  # one plant period a sample: the control grid's rounding, unchanged
+
+
+def test_a_frame_between_samples_sees_the_master_at_its_own_instant():
+    """Ideal laser, no latency, the hold estimator (the deviation is the last frame's): at the sample after a frame acquired
+    half-way between two samples, the estimate is the master's actual end minus its plan at that instant, the master's joints
+    replayed independently (JointServo at the 1 ms plant period on the plan's joint commands, the toolbox's forward kinematics,
+    the unplanned displacement and the plan interpolated between the samples); it is not the deviation at either sample."""
+    from dualarm.robot import JointServo
+    from dualarm.sim.cell import build_cell
+
+    sc = _between(**{"sensor.estimator": "hold", "sensor.noise_std_mm": 0.0, "sensor.latency_ms": 0.0, "sensor.dropout_probability": 0.0})
+    res = simulate(sc)
+    run = res.runs["dmc"]
+    assert res.metrics["controllers"]["dmc"]["sensor"]["acquired"] == (len(run.t_s) - 1) * 4 // 10 + 1
+    cell = build_cell(sc)
+    s = sc.servo
+    sv = JointServo(6, s.natural_frequency_hz, s.damping, 0.001, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
+    sv.reset(cell.q_master_plan[0])
+    q_ff, dist, plan, R = cell.master_feedforward(), cell.disturbance_w, cell.master_plan[:, :3, 3], cell.T_w_task[:3, :3]
+    checked = 0
+    for k in range(len(run.t_s) - 1):
+        for i in range(1, 5):
+            sv.step(q_ff[k])
+            if i == 2 and (4 * k + 2) % 10 == 0:  # the frame of tick 4k+2, half-way: the controller's at sample k+1
+                dev = cell.master.fk(sv.q)[:3, 3] + 0.5 * (dist[k] + dist[k + 1]) - 0.5 * (plan[k] + plan[k + 1])
+                np.testing.assert_allclose(run.deviation_estimate[k + 1], dev @ R, rtol=0, atol=1e-9)
+                at_samples = [(run.master_actual[j] - cell.world_to_task(plan[j])) for j in (k, k + 1)]
+                assert min(np.abs(run.deviation_estimate[k + 1] - a).max() for a in at_samples) > 1e-7
+                checked += 1
+    assert checked > 30
+
+
+def test_both_runners_agree_bit_for_bit_with_frames_between_samples():
+    """Kinematic (supervised, through a protective stop: the master stepped on, the slave braked) and physics plants."""
+    sc = _between(**{"supervisor.enabled": True, "faults": [{"kind": "blackout", "start_s": 0.1, "duration_s": 0.3}],
+                     "supervisor.max_data_age_ms": 60.0})
+    a, b = simulate(sc, engine="fused"), simulate(sc, engine="stepwise")
+    for f in FIELDS:
+        assert np.array_equal(getattr(a.runs["dmc"], f), getattr(b.runs["dmc"], f)), f
+    assert (a.runs["dmc"].supervisor_state == 2).any()
+    ph = _between(**{"plant.kind": "mujoco", "dmc.identification_step_mm": 10.0, "dmc.model_length": 100})
+    a, b = simulate(ph, engine="fused"), simulate(ph, engine="stepwise")
+    for f in FIELDS + ("torque_slave", "torque_master"):
+        assert np.array_equal(getattr(a.runs["dmc"], f), getattr(b.runs["dmc"], f)), f

@@ -84,6 +84,14 @@ def check_robot_address(url: str, which: str) -> str:
     return host
 
 
+def _laser_between_samples(sc) -> bool:
+    """True when the scenario's laser acquires between two controller samples (on the plant's finer grid)."""
+    from dualarm.sim._laser_between import laser_grid
+
+    every = max(1, round(1.0 / (sc.sensor.rate_hz * sc.timing.period_s)))  # LaserSensor.every
+    return laser_grid(sc.sensor.rate_hz, sc.timing.period_s, sc.plant_periods, every)[1]
+
+
 def _robot(host: str, which: str, servo, q0, stale_s: float):
     """The robot at ``host`` (from :func:`check_robot_address`), or the in-process plant for ``inprocess``."""
     from dualarm.realtime.interface import InProcessRobot
@@ -120,6 +128,10 @@ def run(args) -> int:
                               "set a lower sensor.rate_hz", "sensor.rate_hz")
         if sc.timing.period_s != RTDE_PERIOD_S:
             sc = sc.with_overrides({"timing.period_s": RTDE_PERIOD_S})
+        if _laser_between_samples(sc):
+            raise ConfigError(f"drive simulates the laser from the joints it reads every {RTDE_PERIOD_S * 1e3:g} ms: with plant.period_s "
+                              f"{sc.plant_period_s * 1e3:g} ms the laser's {sc.sensor.rate_hz:g} Hz falls between them; give a rate whose "
+                              f"period is a whole number of {RTDE_PERIOD_S * 1e3:g} ms (e.g. 50 or 100 Hz)", "sensor.rate_hz")
         controller = args.controller or sc.run.controllers[0]
         cell = build_cell(sc)
     except ConfigError as exc:

@@ -70,6 +70,7 @@ from dualarm.robot._command_check import CHECK_OK, command_check
 from dualarm.robot._kin_kernels import arm_ik_into, fk_into
 from dualarm.plant._mj_kernel import arm_period
 from dualarm.robot.servo import servo_period
+from dualarm.sim._laser_between import laser_between
 from dualarm.sim._qdmc_fused import qdmc_fused_step, qdmc_record
 from dualarm.sim.loop_data import (  # noqa: F401 - the run's data, importable from here as before
     _CLOCK_MONOTONIC, BAD_MEASUREMENT, BAD_SHAPE, DMC_KIND, IK_FAILED, IK_ITERATIONS, IK_TOL, OK, PID_KIND, QDMC_KIND, STOPPED, Plan, Record, State,
@@ -122,7 +123,7 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     p_me_plan, R_st_plan, off_plan, R0, Tw = pl.p_me_plan, pl.R_st_plan, pl.off_plan, pl.R0, pl.T_w_task
     K = rc.reference.shape[0] - 1
     cfg_i = pl.cfg_i
-    every, lat, P = cfg_i[0], cfg_i[1], cfg_i[2]
+    lat, P = cfg_i[1], cfg_i[2]
     pose = cfg_i[3] != 0
     T = pl.cfg_f[0]
     measure(pl, st)
@@ -142,8 +143,8 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     to_task_into(T_me[:3, 3], Tw, rc.master_actual[k], 0)
     Ts = sensor_hist[k]
     mul4_into(T_st, pl.mount, Ts)
-    # the laser looks at the master's end
-    if k % every == 0:
+    # the laser looks at the master's end (on the plant's grid: its acquisitions between samples are laser_between's)
+    if (k * cfg_i[6]) % cfg_i[7] == 0:
         ai = counts[ACQUIRED]
         m_valid[k] = laser_frame(
             Ts, T_me[:3, 3], T_me[:3, :3], True, pl.cfg_f[1], pl.cfg_f[2],
@@ -160,15 +161,19 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
         flag = F_NONE
         if delivered:
             js = ja if pl.est_cfg[0] != 0.0 else k
-            flag = screen_frame(st.sup, pl.sup_cfg, est, pl.est_cfg, k, ja, m_pos[ja], sensor_hist[js], p_me_plan[js], pl.sup_tr[ja], v3,
-                                st.sup_b3)
+            Ts_j, p_j = sensor_hist[js], p_me_plan[js]
+            if cfg_i[8] != 0 and js == ja and st.acq_off[js]:  # acquired between samples: its own instant's sensor pose and plan
+                Ts_j, p_j = st.acq_Ts[js], st.acq_plan[js]
+            flag = screen_frame(st.sup, pl.sup_cfg, est, pl.est_cfg, k, ja, m_pos[ja], Ts_j, p_j, pl.sup_tr[ja], v3, st.sup_b3)
             delivered = flag == F_USED or flag == F_REACQUIRED
         rc.frame_flag[k] = flag
     # ---- end of the supervisor region
     ja_i = max(ja, 0)
     j = ja_i if pl.est_cfg[0] != 0.0 else k
-    estimator_step(est, pl.est_cfg, k, delivered, ja_i, m_pos[ja_i], m_rot[ja_i], True, sensor_hist[j],
-                   p_me_plan[j], pl.R_me_plan[j], True, R_a)
+    Ts_j, p_j = sensor_hist[j], p_me_plan[j]
+    if cfg_i[8] != 0 and j == ja_i and st.acq_off[j]:  # acquired between samples: its own instant's sensor pose and plan
+        Ts_j, p_j = st.acq_Ts[j], st.acq_plan[j]
+    estimator_step(est, pl.est_cfg, k, delivered, ja_i, m_pos[ja_i], m_rot[ja_i], True, Ts_j, p_j, pl.R_me_plan[j], True, R_a)
     # ---- supervisor region: the state machine on the estimator's data age
     hold = False
     stop = False
@@ -265,6 +270,13 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
         _physics(k, pl, st, rc, q_new)
         return OK
     n_p, T_p = pl.cfg_i[6], pl.cfg_f[3]  # the plant's periods in this one, the command held over them
+    if pl.cfg_i[8] != 0:  # a laser acquisition may fall between the samples: one plant period at a time
+        for i in range(1, n_p + 1):
+            servo_period(q_s, st.qd_s, q_new, phi, gam, vmax, amax, T_p, 1, limited)
+            servo_period(st.q_m, st.qd_m, pl.q_ff[k], phi, gam, vmax, amax, T_p, 1, limited)
+            if i < n_p and (k * n_p + i) % pl.cfg_i[7] == 0:
+                laser_between(k, i, pl, st, q_s, st.q_m)
+        return OK
     servo_period(q_s, st.qd_s, q_new, phi, gam, vmax, amax, T_p, n_p, limited)
     servo_period(st.q_m, st.qd_m, pl.q_ff[k], phi, gam, vmax, amax, T_p, n_p, limited)
     return OK
@@ -278,6 +290,12 @@ def _brake(k, pl, st, rc):  # pragma: no cover - compiled
     _copy_rows(q_s, rc.q_s_cmd[k])
     if pl.cfg_i[5] != 0:  # the physics plant: the braked posture is the slave's set-point
         _physics(k, pl, st, rc, rc.q_s_cmd[k])
+    elif pl.cfg_i[8] != 0:  # the master one plant period at a time, the laser between the samples (the slave braked at once)
+        n_p = pl.cfg_i[6]
+        for i in range(1, n_p + 1):
+            servo_period(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[3], 1, st.limited)
+            if i < n_p and (k * n_p + i) % pl.cfg_i[7] == 0:
+                laser_between(k, i, pl, st, q_s, st.q_m)
     else:
         servo_period(st.q_m, st.qd_m, pl.q_ff[k], pl.phi, pl.gam, pl.vmax, pl.amax, pl.cfg_f[3], pl.cfg_i[6], st.limited)
     return OK
@@ -288,6 +306,9 @@ def _physics(k, pl, st, rc, q_set):  # pragma: no cover - compiled
     """The physics plant, period k -> k+1: the slave towards ``q_set`` (:func:`~dualarm.plant._mj_kernel.arm_period`),
     the master from its run (its drive follows the plan whatever the slave does: computed once per cell by the
     same kernel, :func:`dualarm.sim.physics_stage.master_run`); joint states into ``st``, the slave's torques into ``rc``."""
+    if pl.cfg_i[8] != 0:  # a laser acquisition may fall between the samples: the slave one plant period at a time
+        _physics_between(k, pl, st, rc, q_set)
+        return
     v = st.ph_s
     arm_period(pl.ph_addr, v[0], v[1], v[2], v[3], q_set, st.ph_zero, pl.ph_cfg, st.ph_acc, st.ph_tau)
     _copy_rows(v[1], st.q_s)
@@ -295,6 +316,26 @@ def _physics(k, pl, st, rc, q_set):  # pragma: no cover - compiled
     _copy_rows(v[4], rc.tau_s[k + 1])
     _copy_rows(pl.m_run[0, k + 1], st.q_m)
     _copy_rows(pl.m_run[1, k + 1], st.qd_m)
+
+
+@njit(cache=True, nogil=True)
+def _physics_between(k, pl, st, rc, q_set):  # pragma: no cover - compiled
+    """:func:`_physics` with the slave one plant period (``ph_cfg1``) at a time and the laser between the samples
+    (:func:`laser_between`); the master's joints there interpolated between the samples of its run (kept by sample)."""
+    v, run, q_m = st.ph_s, pl.m_run, st.q_m
+    n_p = pl.cfg_i[6]
+    for i in range(1, n_p + 1):
+        arm_period(pl.ph_addr, v[0], v[1], v[2], v[3], q_set, st.ph_zero, pl.ph_cfg1, st.ph_acc, st.ph_tau)
+        if i < n_p and (k * n_p + i) % pl.cfg_i[7] == 0:
+            f = i / n_p
+            for c in range(q_m.shape[0]):
+                q_m[c] = run[0, k, c] + f * (run[0, k + 1, c] - run[0, k, c])
+            laser_between(k, i, pl, st, v[1], q_m)  # the slave's joints are MuJoCo's qpos
+    _copy_rows(v[1], st.q_s)
+    _copy_rows(v[2], st.qd_s)
+    _copy_rows(v[4], rc.tau_s[k + 1])
+    _copy_rows(run[0, k + 1], q_m)
+    _copy_rows(run[1, k + 1], st.qd_m)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
@@ -432,5 +473,5 @@ drop_stale(
     observe,
     __file__,
     ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/sensor.py",
-     "coordination/supervisor.py", "robot/_command_check.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/servo.py", "control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "sim/_qdmc_fused.py", "sim/loop_data.py", "plant/_mj_kernel.py", "control/_qp_dynamic.py"],
+     "coordination/supervisor.py", "robot/_command_check.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/servo.py", "control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "sim/_qdmc_fused.py", "sim/_laser_between.py", "sim/loop_data.py", "plant/_mj_kernel.py", "control/_qp_dynamic.py"],
 )

@@ -22,6 +22,7 @@ from numba.extending import intrinsic
 
 from dualarm.control._kernels import workspace_layout
 from dualarm.coordination.supervisor import SUP_SIZE, supervisor_state
+from dualarm.sim._laser_between import laser_grid
 
 #: status of observe, actuate and the runners: ok, the slave's IK failed
 #: (State.fail = [sample, residual, x, y, z]), the controller's input not finite
@@ -46,7 +47,9 @@ Plan = namedtuple(
         "T_w_task", "R0", "mount",  # task frame, the tool's home orientation, the sensor on the tool
         "noise", "rot_noise", "drop", "fault",  # the laser's draws by acquisition, its faults by sample
         "est_cfg",  # the estimator's settings (MasterEndEstimator.settings)
-        "cfg_i",  # [every, latency_samples, P, pose (0/1), supervised (0/1), physics plant (0/1), plant periods per control period]
+        # [every, latency_samples, P, pose (0/1), supervised (0/1), physics plant (0/1), plant periods per control period n,
+        #  the laser's period in plant periods, some acquisitions between samples (0/1; sim/_laser_between.py)]
+        "cfg_i",
         "cfg_f",  # [period_s, max_range_m, orientation_noise_std_rad, the plant's period_s]
         # the supervisor region: the laser's fault modes by sample, latency by acquisition (samples), the supervisor's settings,
         # the gate's plan transient rate by sample (n, 3) m/s
@@ -55,6 +58,7 @@ Plan = namedtuple(
         # slave's period settings (4,) (plant._mj_kernel.arm_period's cfg), the master's run (3, n, 6): joint
         # positions, velocities and torques by sample (sim.physics_stage.master_run)
         "ph_addr", "ph_cfg", "m_run",
+        "ph_cfg1",  # the slave's period settings (4,) for one plant period (ph_cfg: for the control period's n)
     ],
 )
 #: what changes during a run
@@ -72,6 +76,9 @@ State = namedtuple(
         "sup_J", "sup_JJ", "sup_q", "sup_b3",  # and scratch: the command check's (Jacobian (6, n), 6x6, a posture), the gate's bounds
         # the physics plant: the slave's MjData (ctrl, qpos, qvel, qfrc_bias, qfrc_actuator), its own memory; scratch
         "ph_s", "ph_acc", "ph_tau", "ph_zero",
+        # a laser frame acquired between samples (stamped at the next): its sensor pose (n, 4, 4), the master's plan there (n, 3) m,
+        # whether the frame of a sample is one (n,); (1, ...) when the laser's instants are all samples
+        "acq_Ts", "acq_plan", "acq_off",
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -151,6 +158,13 @@ def _physics_arrays(physics, n: int):
     return (a[0], a[5], m_run), (views, z(6), z(6), z(6)), (tau_s, m_run[2].copy())
 
 
+def _per_plant_period(ph_cfg, n_p: int) -> np.ndarray:
+    """The physics plant's settings for one plant period: ``ph_cfg``'s physics steps (a control period's) over ``n_p``."""
+    out = np.array(ph_cfg, dtype=float)
+    out[0] = max(round(out[0] / max(n_p, 1)), 1.0)
+    return out
+
+
 def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) -> tuple[Plan, State, Record]:
     """The run's arrays: constants from the cell, a fresh state, empty records.
 
@@ -178,7 +192,9 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
     s_c, s_j, s_q = kin_table(cell.slave, exact=True)
     m_c, m_j, m_q = kin_table(cell.master, exact=True)
     servo = cell.servo()
-    noise, rot_noise, drop = sensor.draws(K // sensor.every + 1)
+    n_p = servo.substeps
+    every_p, between = laser_grid(sensor.config.rate_hz, T, n_p, sensor.every)
+    noise, rot_noise, drop = sensor.draws((K * n_p) // every_p + 1 if n_p > 1 else K // sensor.every + 1)
     cfg = sensor.config
     c = np.ascontiguousarray
     ph_plan, ph_state, ph_rec = _physics_arrays(physics, n)
@@ -198,10 +214,11 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
         c(noise), c(rot_noise), c(drop), c(fault_off, dtype=float),
         c(estimator.settings),
         np.array([sensor.every, sensor.latency_samples, P, 1 if pose else 0, 0 if faults is None else 1,
-                  1 if cell.scenario.plant.kind == "mujoco" else 0, servo.substeps], dtype=np.int64),
+                  1 if cell.scenario.plant.kind == "mujoco" else 0, n_p, every_p, 1 if between else 0], dtype=np.int64),
         np.array([T, cfg.max_range_m, cfg.orientation_noise_std_rad, servo.plant_period_s], dtype=float),
         c(mode, dtype=np.int64), c(lat_acq, dtype=np.int64), c(sup_cfg, dtype=float), c(tr, dtype=float),
         *ph_plan,
+        _per_plant_period(ph_plan[1], n_p),
     )
     st = State(
         np.array(cell.q_slave_home, dtype=float), np.zeros(6), np.array(cell.q_master_plan[0], dtype=float), np.zeros(6),
@@ -215,6 +232,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
         sensor.last_frame, supervisor_state() if faults is not None else np.zeros(SUP_SIZE),
         np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(6), np.zeros(3),
         *ph_state,
+        np.zeros((n if between else 1, 4, 4)), np.zeros((n if between else 1, 3)), np.zeros(n if between else 1, dtype=np.bool_),
     )
     rc = Record(
         np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),

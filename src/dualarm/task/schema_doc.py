@@ -66,7 +66,7 @@ DESCRIPTIONS: dict[str, str] = {
     "frames.world_to_master_base": "world <- master base (eq. 1) `{xyz_m, rpy_deg}`",
     "frames.master_base_to_slave_base": "master base <- slave base (eq. 2; `dualarm calibrate` writes it); giving it means `placement = \"manual\"`",
     "frames.master_end_to_slave_tool": "paper path: the held relative pose master end <- torch (default: 50 mm in front of the master's end, pointing back at it)",
-    "sensor.rate_hz": "laser update rate (Hz), at most the control rate",
+    "sensor.rate_hz": "laser update rate (Hz), at most the control rate; with `plant.period_s` its instants are on the plant's grid (a frame between two samples is the next sample's)",
     "sensor.latency_ms": "laser latency (ms)",
     "sensor.noise_std_mm": "position noise, standard deviation per axis (mm)",
     "sensor.dropout_probability": "chance that a measurement is lost",

@@ -36,9 +36,11 @@ constraint matrix only with G, which is the case such methods are made for.
   rewrites their values, normalisation and bounds (nu^2 per row) and drops
   them from the working set; a row's H^-1 row and Gram entries are formed
   only when it enters the working set.  Measured on paper-orientation
-  (6D pose, 300 variables, 600 rows): equal to daqp to 6.8e-13 in every
-  planned move over the closed loop; 1 iteration in 95 % of the samples,
-  p99 18, 58 at most after the first sample (201 in the cold first one).
+  (6D pose, its 50 moves in 15 blocks, ``move_blocks``: 90 variables, 180
+  rows): equal to daqp to 6.8e-13 in every planned move over the closed
+  loop; 1 iteration in 98 % of the samples, p99 5, 31 at most after the
+  first sample (75 in the cold first one; without blocking, 300 variables
+  and 600 rows: 59 and 201).
 * ``"daqp"``: daqp's persistent workspace (``daqp.Model``), set up once,
   each sample updating the linear term and the bounds (and the constraint
   matrix when G changes).  The reference the tests compare with.

@@ -387,3 +387,49 @@ def test_pickled_and_copied_controllers_carry_on_exactly(kind):
     for d in clones:  # reset reaches the clone's own state
         d.reset()
         np.testing.assert_array_equal(d.u, np.zeros(3))
+
+
+def test_move_limit_clips_the_applied_move_and_predicts_with_it():
+    """du_max: the applied moves equal a textbook DMC's on its own past moves (free response
+    y(k) + sum_l (a_{i+l} - a_l) du(k-l), first move K1 (w - free) clipped to the limit) to 1e-12, compiled and NumPy;
+    every move within the limit, the first ones at it, and the step still closed without offset."""
+    from dualarm.control._kernels import HAVE_NUMBA
+
+    N, P, M, lim = 60, 20, 5, 0.02
+    a = first_order(N, 6.0, 1.5)
+    ctrls = [DMC(a, P, M, R=0.1, du_max=lim, backend=b) for b in ("auto", "numpy")]
+    assert ctrls[0].kernel == ("numba" if HAVE_NUMBA else "numpy")  # not the C sample, which has no limit
+    K1 = DMC(a, P, M, R=0.1)._K1[0]
+    ext = np.concatenate([a, np.full(P + 400, a[-1])])  # a_j, held at a_N beyond N (ext[j - 1] = a_j)
+    for c in ctrls:
+        c.reset(0.0, 0.0)
+    past, y, u_prev, w = [], 0.0, 0.0, np.ones(P)
+    i = np.arange(1, P + 1)
+    moves = []
+    for k in range(300):
+        free = np.full(P, y)
+        for l, d in enumerate(past, start=1):
+            free += (ext[i + l - 1] - ext[l - 1]) * d
+        du = float(np.clip(K1 @ (w - free), -lim, lim))
+        us = [c.step(y, w) for c in ctrls]
+        for u in us:
+            assert abs((u - u_prev) - du) < 1e-12, k
+        u_prev = us[1]
+        past.insert(0, du)
+        moves.append(du)
+        y = float(sum(ext[l - 1] * d for l, d in enumerate(past, start=1)))  # the plant is the model
+    moves = np.abs(moves)
+    assert moves.max() <= lim * (1 + 1e-12) and np.all(moves[:10] == lim)
+    assert abs(y - 1.0) < 1e-9
+    unlimited = DMC(a, P, M, R=0.1)
+    unlimited.reset(0.0, 0.0)
+    assert abs(unlimited.step(0.0, w)) > 5 * lim  # the limit is what held the first move
+
+
+def test_move_limit_must_be_positive():
+    from dualarm import load_scenario
+
+    with pytest.raises(ConfigError, match="du_max"):
+        DMC(first_order(30, 3.0), 10, 3, du_max=0.0)
+    with pytest.raises(ConfigError, match=r"dmc\.max_speed_m_s"):
+        load_scenario("paper").with_overrides({"dmc.max_speed_m_s": -1.0})

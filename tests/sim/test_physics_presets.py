@@ -27,18 +27,18 @@ def test_seam_line_dynamics_matches_its_golden_file(check_golden, seam_dynamics)
 
 
 def test_paper_dynamics_targets(paper_dynamics):
-    """DMC keeps x inside the paper's +-0.05 band by more than 5x and beats the PID on RMS in x and y.
+    """DMC keeps x inside the paper's +-0.05 band by more than 5x and beats the PID on RMS on every axis.
 
-    In z (the initial 0.8-unit step, where the shoulder and elbow run at their
-    torque limits and the single linear step response no longer describes the
-    arm) the DMC's RMS is 1.2 % above the PID's: the weakness, measured (README).
+    Both under the same 1 m/s command speed limit (dmc.max_speed_m_s, pid.max_speed_m_s): without it the DMC's
+    first moves saturate the elbow and the wrist and it loses z to the PID (README "The physics plant").
     """
     m = paper_dynamics.metrics["controllers"]
     d, p = m["dmc"]["axes"], m["pid"]["axes"]
     assert d["x"]["max_abs_error_after_transient"] <= 0.05 / 5
-    for ax in "xy":
+    for ax in "xyz":
         assert d[ax]["rms_error"] < p[ax]["rms_error"], ax
-    assert d["z"]["rms_error"] < 1.02 * p["z"]["rms_error"]
+    cmd = np.diff(paper_dynamics.runs["dmc"].command, axis=0)
+    assert np.abs(cmd).max() <= 1.0 * 1e-3 * (1 + 1e-9)  # 1 m/s at 1 kHz, in task-frame metres
     run = paper_dynamics.runs["dmc"]
     for who in ("slave", "master"):
         tau = getattr(run, f"torque_{who}")

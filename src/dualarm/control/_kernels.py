@@ -31,7 +31,7 @@ except ImportError:  # pragma: no cover - numba is a pinned dependency; this is 
         return wrap(args[0]) if args and callable(args[0]) and not isinstance(args[0], (list, str)) else wrap
 
 
-#: header slots of a DMC workspace: N, ny, nu, P, soften (0/1), ring start, h all ones (0/1)
+#: header slots of a DMC workspace: N, ny, nu, P, soften (0/1), ring start, h all ones (0/1), move limit (0/1)
 HEADER = 8
 #: :func:`dmc_ws_step`'s status: done, shapes or workspace not matching, a measurement or reference not finite
 STEP_OK, STEP_BAD_SHAPE, STEP_NON_FINITE = 0, -1, -2
@@ -57,6 +57,7 @@ def workspace_layout(N: int, ny: int, nu: int, P: int) -> dict[str, slice]:
         ("du", nu),
         ("free", PN),
         ("err", PN),
+        ("du_max", nu),  # the move limit per input (|du| <= du_max); unused when the header's move-limit slot is 0
     ]
     out, o = {}, 0
     for name, n in sizes:
@@ -66,8 +67,9 @@ def workspace_layout(N: int, ny: int, nu: int, P: int) -> dict[str, slice]:
     return out
 
 
-def dmc_workspace(a: np.ndarray, K1: np.ndarray, h: np.ndarray, alpha_pow: np.ndarray, P: int) -> np.ndarray:
-    """A workspace for :func:`dmc_ws_step`: model a (N, ny, nu), gain K1 (nu, P*ny), h (N, ny), alpha**i (P*ny,) or empty.
+def dmc_workspace(a: np.ndarray, K1: np.ndarray, h: np.ndarray, alpha_pow: np.ndarray, P: int, du_max=None) -> np.ndarray:
+    """A workspace for :func:`dmc_ws_step`: model a (N, ny, nu), gain K1 (nu, P*ny), h (N, ny), alpha**i (P*ny,) or empty,
+    the move limit du_max (nu,) or None.
 
     Blocks of the model and the gain that are exactly zero (decoupled axes)
     are marked, and the kernel skips them.
@@ -87,6 +89,9 @@ def dmc_workspace(a: np.ndarray, K1: np.ndarray, h: np.ndarray, alpha_pow: np.nd
     ws[lay["kmask"]] = np.any(K1o != 0.0, axis=2).reshape(-1)
     if alpha_pow.size:
         ws[lay["alpha"]] = np.asarray(alpha_pow, dtype=float).reshape(P, ny).T.reshape(-1)
+    if du_max is not None:
+        ws[7] = 1.0
+        ws[lay["du_max"]] = np.asarray(du_max, dtype=float)
     return ws
 
 
@@ -116,12 +121,13 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     soften = ws[4] != 0.0
     start = int(ws[5])
     h_ones = ws[6] != 0.0
+    limited = ws[7] != 0.0
     PN = P * ny
     if y.shape[0] != ny or w_in.shape[0] != P or w_in.shape[1] != ny:
         return -1
     if N < 1 or ny < 1 or nu < 1 or P < 1 or P > N or start < 0 or start >= N:
         return -1
-    if HEADER + 3 * ny * N + 2 * ny * nu * N + 2 * nu * ny + nu * PN + 3 * PN + ny + 2 * nu > ws.shape[0]:
+    if HEADER + 3 * ny * N + 2 * ny * nu * N + 2 * nu * ny + nu * PN + 3 * PN + ny + 3 * nu > ws.shape[0]:
         return -1  # not a workspace of workspace_layout
     o_p = HEADER
     o_h = o_p + ny * N
@@ -148,6 +154,7 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
     du = ws[o_d:o_f]
     fr = ws[o_f:o_r]
     er = ws[o_r : o_r + PN]
+    lim = ws[o_r + PN : o_r + PN + nu]
     # a NaN or inf is refused before anything changes (x - x is 0 only for finite x); the flat
     # iterator makes one vectorised pass, where a reshape alone cost 0.1 us (measured)
     bad = False
@@ -211,6 +218,11 @@ def dmc_ws_step(ws, w_in, y):  # pragma: no cover - compiled
             for t in range(n4, P):
                 s0 += kv[t] * ev[t]
             s += (s0 + s1) + (s2 + s3)
+        if limited:  # the move limit: the clipped move is the one applied and predicted
+            if s > lim[j]:
+                s = lim[j]
+            elif s < -lim[j]:
+                s = -lim[j]
         du[j] = s
         u[j] += s
     # correction and the applied move over the whole ring in one contiguous run:

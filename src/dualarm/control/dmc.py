@@ -160,13 +160,20 @@ class DMC:
         ramp), so a moving reference tracked with zero error is not
         mistaken for an error.
 
+    du_max:
+        move limit ``|du(k)| <= du_max`` per sample (units of u), scalar or
+        per input; None (the default) for none.  The first move is clipped to
+        it and the clipped move is the one applied and carried in the
+        prediction (so the model stays that of the commands actually given;
+        the optimum under the limit is QDMC's).
     backend:
         ``"auto"`` (default): the compiled sample, in C
         (:mod:`dualarm.control._cdmc`, when the extension was built) else
         the numba kernel; ``"numba"``: the numba kernel; ``"numpy"``: always
         the NumPy reference code.  The C and numba kernels leave the same
         workspace to the last bit, the NumPy code gives the same moves to
-        1e-12 (tested).  :attr:`kernel` says which one runs.
+        1e-12 (tested).  :attr:`kernel` says which one runs (numba, not C,
+        with a move limit).
 
     Contract: :meth:`reset` clears every piece of state; :meth:`step` takes
     the measured output y(k) and the reference y_r(k+1..k+P) and returns the
@@ -177,7 +184,7 @@ class DMC:
     continues as if the bad one had never come.
     """
 
-    def __init__(self, step_response, P: int, M: int, Q=1.0, R=1.0, h=None, alpha=0.0, backend: str = "auto"):
+    def __init__(self, step_response, P: int, M: int, Q=1.0, R=1.0, h=None, alpha=0.0, backend: str = "auto", du_max=None):
         a, siso = as_step_model(step_response)
         N, ny, nu = a.shape
         _check_horizons(N, P, M)
@@ -216,6 +223,13 @@ class DMC:
         self.alpha = al.copy()
         # alpha**i for i = 1..P, time-major (P*ny,); empty when softening is off
         self._alpha_pow = (al[None, :] ** np.arange(1, P + 1)[:, None]).reshape(P * ny) if np.any(al > 0) else np.zeros(0)
+        #: the move limit (nu,) or None (QDMC keeps its own limits)
+        self.move_limit = None
+        if du_max is not None:
+            dm = np.asarray(du_max, dtype=float)
+            if dm.ndim > 1 or dm.size not in (1, nu) or not np.all(dm > 0) or not np.all(np.isfinite(dm)):
+                raise ConfigError(f"must be > 0 and finite, scalar or one per input, got {du_max!r}", "du_max")
+            self.move_limit = np.broadcast_to(dm, (nu,)).copy()
         # response of the N-sample prediction to the first move: (N*ny, nu)
         self._a_flat = a.reshape(N * ny, nu).copy()
         self._h_flat = np.ascontiguousarray(hv.reshape(N * ny))
@@ -226,11 +240,11 @@ class DMC:
         self._ws = None
         if self.backend == "numba":
             # one flat workspace holds the compiled kernel's constants and state
-            self._ws = dmc_workspace(a, self._K1, hv, self._alpha_pow, P)
+            self._ws = dmc_workspace(a, self._K1, hv, self._alpha_pow, P, self.move_limit)
             self._bind_views()
             # load (or compile) the kernel now, not in the first control sample
             dmc_ws_step(self._ws.copy(), np.zeros((P, ny)), np.zeros(ny))
-        self._c_step = _c_step if (backend == "auto" and self._ws is not None) else None
+        self._c_step = _c_step if (backend == "auto" and self._ws is not None and self.move_limit is None) else None
         #: which code runs a sample: "c", "numba" or "numpy"
         self.kernel = "c" if self._c_step is not None else self.backend
         self.reset()
@@ -242,7 +256,7 @@ class DMC:
         self._v_pred = ws[lay["pred"]]
         self._v_e, self._v_u, self._v_du = ws[lay["e"]], ws[lay["u"]], ws[lay["du"]]
         self._v_free, self._v_err = ws[lay["free"]], ws[lay["err"]]
-        self._buf_slice = slice(lay["e"].start, lay["size"].stop)
+        self._buf_slice = slice(lay["e"].start, lay["err"].stop)  # the state; du_max after it stays
 
     def __setstate__(self, state) -> None:
         # pickle and copy store views as separate arrays: point them into the workspace again
@@ -419,6 +433,8 @@ class DMC:
         self._free = free[: self.P * self.ny]
         self._err = self._soften(w, y) - self._free
         du = self._K1 @ self._err
+        if self.move_limit is not None:
+            du = np.clip(du, -self.move_limit, self.move_limit)
         self._apply(free, du)
         return self._out(self._u.copy(), self.nu)
 

@@ -41,7 +41,11 @@ def make_controller(name: str, cell: Cell, a: np.ndarray):
     ny = a.shape[1]
     d = sc.dmc
     if kind == "dmc":
-        return _built(DMC, a, d, {})
+        if d.max_speed_m_s is None:
+            return _built(DMC, a, d, {})
+        du = np.full(ny, 1e30)  # the rotation unlimited (pose outputs)
+        du[:3] = d.max_speed_m_s * cell.period_s
+        return _built(DMC, a, d, {"du_max": du})
     if kind == "qdmc":
         return _built(QDMC, a, d, qdmc_limits(cell, ny))
     p = sc.pid

@@ -34,6 +34,9 @@ class DMCSpec(_Model):
     identification_step_deg: PositiveFloat = 0.1
     #: controlled output: the torch position (3) or position and orientation (6)
     outputs: Literal["position", "pose"] = "position"
+    #: DMC's command speed limit (m/s): each move clipped to max_speed_m_s * period_s per axis, the clipped move
+    #: applied and predicted (the PID's pid.max_speed_m_s for the DMC); None: unlimited
+    max_speed_m_s: PositiveFloat | None = None
     #: QDMC's move blocking: the M moves in blocks of equal moves (lengths, sum M); None: every move free
     qdmc_move_blocks: list[Annotated[int, Field(ge=1)]] | None = None
 

@@ -92,6 +92,7 @@ DESCRIPTIONS: dict[str, str] = {
     "dmc.identification_step_mm": "step size of the identification (mm)",
     "dmc.identification_step_deg": "rotation step of the identification, pose outputs (deg)",
     "dmc.outputs": '`"position"` (3) or `"pose"` (6: with orientation)',
+    "dmc.max_speed_m_s": "DMC only: command speed limit (m/s per position axis): each move clipped to it times the period, the clipped move applied and predicted; unset: none",
     "dmc.qdmc_move_blocks": "QDMC only: the control horizon's M moves in blocks of equal moves (lengths that sum to M); every limit still holds on every move",
     "pid.tune": "tune the gains (IAE on a step-plus-ramp against the identified model) or use kp, ki, kd",
     "pid.max_speed_m_s": "command rate limit (m/s per axis), with anti-windup",

@@ -87,13 +87,14 @@ def joint_limit_entries(repeats: int = REPEATS, check_daqp: bool = True) -> dict
         outputs = "pose" if name.endswith(":pose") else "position"
         a = _model(cell, outputs)
         run_loop(cell, make_controller(name, cell, a), name, sc.seed, outputs, engine="fused")  # loads the kernels
-        times, walls, iters, preempted = [], [], [], 0
+        times, walls, cpus, iters, preempted = [], [], [], [], 0
         for _ in range(repeats):
             ctrl = make_controller(name, cell, a)
             cs0 = resource.getrusage(resource.RUSAGE_SELF).ru_nivcsw
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             run = run_loop(cell, ctrl, name, sc.seed, outputs, engine="fused")
             walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
             preempted += resource.getrusage(resource.RUSAGE_SELF).ru_nivcsw - cs0
             st = np.asarray(run.step_time_s) * 1e6
             times.append(st)
@@ -109,7 +110,7 @@ def joint_limit_entries(repeats: int = REPEATS, check_daqp: bool = True) -> dict
             # how often the scheduler took the CPU away during the runs (involuntary context switches): a step that
             # holds one of them is the machine's load, not the controller's work
             "preemptions": int(preempted),
-            "loop_wall_s": loop, "loop_realtime": sim_s / loop,
+            "loop_wall_s": loop, "loop_realtime": sim_s / loop, "loop_cpu_s": float(np.median(cpus)),
             "qp_iterations": iters[-1],
             "qp_iterations_median_of_runs": float(np.median([i["median"] for i in iters])),
             "fallbacks": int(run.controller_stats["qp_fallbacks"]),
@@ -129,11 +130,12 @@ def presets_end_to_end(repeats: int = 3) -> dict:
         sc = load_scenario(preset)
         sim_s = sc.samples * sc.timing.period_s
         simulate(sc)  # kernels, the PID tuning
-        walls = []
+        walls, cpus = [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = simulate(sc, engine="fused")
             walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
         wall = float(np.median(walls))
         ctrl = {}
         for name, c in res.metrics["controllers"].items():
@@ -143,7 +145,8 @@ def presets_end_to_end(repeats: int = 3) -> dict:
                           "over_period_fraction": c["step_time_us"]["over_period_fraction"],
                           "qp_iterations": lim.get("qp_iterations"),
                           "speed_violations": lim.get("speed_violations"), "joint_speed_violations": lim.get("joint_speed_violations")}
-        out[preset] = {"controllers": list(res.runs), "simulate_wall_s": wall, "simulate_realtime": sim_s / wall, "per_controller": ctrl}
+        out[preset] = {"controllers": list(res.runs), "simulate_wall_s": wall, "simulate_realtime": sim_s / wall,
+                       "simulate_cpu_s": float(np.median(cpus)), "per_controller": ctrl}
     return out
 
 

@@ -48,6 +48,8 @@ def limits_lines(lim, presets) -> list[str]:
         out.append("Pooled over the repeats (each a fresh controller); max k>0: worst sample but each run's first (its cold working set); "
                    "QP it: iterations a sample (last run); loop: simulated s per wall s of the fused run; vs daqp: largest |planned move "
                    "- daqp's| over every sample of a closed loop, daqp replaying the same QPs (m, bound 1e-8).")
+        out.append("Loop wall / CPU time (median of the repeats): " + "; ".join(
+            f"{n} {1e3 * e['loop_wall_s']:.1f} / {1e3 * e['loop_cpu_s']:.1f} ms" for n, e in lim.items() if "loop_cpu_s" in e))
         out.append("Steps over the period and the scheduler's preemptions of the process during those runs (involuntary context "
                    "switches; each one that lands in a step adds a time slice of the machine's other work to it): "
                    + "; ".join(f"{n} {e['over_period_steps']} steps, {e['preemptions']} preemptions" for n, e in lim.items()))
@@ -56,7 +58,8 @@ def limits_lines(lim, presets) -> list[str]:
                         f"> 1 ms {_pct(c['over_period_fraction'])}, QP it {iteration_text(c.get('qp_iterations'))}, "
                         f"speed / joint-speed violations {c['speed_violations']} / {c['joint_speed_violations']})"
                         for n, c in p["per_controller"].items())
-        out.append(f"{preset}: simulate() end to end, fused ({' + '.join(p['controllers'])}): {1e3 * p['simulate_wall_s']:.0f} ms = "
+        cpu = f" (CPU {1e3 * p['simulate_cpu_s']:.0f} ms)" if "simulate_cpu_s" in p else ""
+        out.append(f"{preset}: simulate() end to end, fused ({' + '.join(p['controllers'])}): {1e3 * p['simulate_wall_s']:.0f} ms{cpu} = "
                    f"{p['simulate_realtime']:.1f}x real time; {per}")
     return out
 

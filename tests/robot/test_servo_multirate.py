@@ -2,19 +2,18 @@
 
 * one plant period is servo_step, bit for bit (the single-rate plant is unchanged);
 * linear (no limit reached): n plant periods of scipy's c2d (zero-order hold) at T/n equal one exact step at T;
-* saturating: the clipped rule at the plant period, n times, as a NumPy reference (test_servo's).
+* saturating: the clipped rule at the plant period, n times, as a NumPy reference (test_servo's rule).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
 from scipy.signal import cont2discrete
 
 from dualarm.robot import JointServo
 from dualarm.robot.servo import servo_period, servo_step
-
-from test_servo import _reference_step  # the single-rate reference (tests/robot on the path)
 
 WN, ZETA = 2 * np.pi * 8.0, 0.7
 
@@ -24,6 +23,23 @@ def _c2d(T):
     B = np.array([[0.0], [WN**2]])
     Ad, Bd, *_ = cont2discrete((A, B, np.eye(2), np.zeros((2, 1))), T, method="zoh")
     return Ad, Bd[:, 0]
+
+
+def _exact(T):
+    """The exact ZOH step at period T as one 3x3 matrix exponential (scipy's expm) of [A B; 0 0]: [q, qd, u] -> [q, qd]."""
+    aug = np.zeros((3, 3))
+    aug[:2, :2] = [[0.0, 1.0], [-WN**2, -2.0 * ZETA * WN]]
+    aug[1, 2] = WN**2
+    return expm(aug * T)[:2]
+
+
+def _clipped_step(q, qd, u, E, T, vmax, amax):
+    """test_servo's rule (_reference_step) with the exponential computed once: the exact step, or the clipped acceleration integrated."""
+    qn, vn = E[0, 0] * q + E[0, 1] * qd + E[0, 2] * u, E[1, 0] * q + E[1, 1] * qd + E[1, 2] * u
+    acc = (vn - qd) / T
+    lim = (np.abs(acc) > amax) | (np.abs(vn) > vmax)
+    v = np.clip(qd + np.clip(acc, -amax, amax) * T, -vmax, vmax)
+    return np.where(lim, q + 0.5 * (qd + v) * T, qn), np.where(lim, v, vn), lim
 
 
 def test_one_plant_period_is_servo_step_bit_for_bit_with_and_without_limits():
@@ -74,6 +90,7 @@ def test_saturating_substeps_against_a_numpy_reference_and_unlike_the_single_rat
     sv.reset(q0)
     one.reset(q0)
     q, qd = q0.copy(), np.zeros(6)
+    E = _exact(T / n)
     limited, gap = 0, 0.0
     for k in range(750):
         cmd = q0 + (0.5 if k < 75 else -0.5) * np.sin(np.arange(6) + 1.0)
@@ -81,7 +98,7 @@ def test_saturating_substeps_against_a_numpy_reference_and_unlike_the_single_rat
         one.step(cmd)
         lim_any = np.zeros(6, dtype=bool)
         for _ in range(n):
-            q, qd, lim = _reference_step(q, qd, cmd, WN, ZETA, T / n, vmax, amax)
+            q, qd, lim = _clipped_step(q, qd, cmd, E, T / n, vmax, amax)
             lim_any |= lim
         np.testing.assert_allclose(sv.q, q, rtol=0, atol=1e-12)
         np.testing.assert_allclose(sv.qd, qd, rtol=0, atol=1e-9)

@@ -1,6 +1,6 @@
 """The multi-rate servo (servo_period: several plant periods per command period, the command held) against independent formulations.
 
-* one plant period is servo_step, bit for bit (the single-rate plant is unchanged);
+* one plant period (servo_step) is the rule in Python floats, bit for bit (the single-rate plant is unchanged);
 * linear (no limit reached): n plant periods of scipy's c2d (zero-order hold) at T/n equal one exact step at T;
 * saturating: the clipped rule at the plant period, n times, as a NumPy reference (test_servo's rule).
 """
@@ -13,7 +13,7 @@ from scipy.linalg import expm
 from scipy.signal import cont2discrete
 
 from dualarm.robot import JointServo
-from dualarm.robot.servo import servo_period, servo_step
+from dualarm.robot.servo import servo_step
 
 WN, ZETA = 2 * np.pi * 8.0, 0.7
 
@@ -42,17 +42,34 @@ def _clipped_step(q, qd, u, E, T, vmax, amax):
     return np.where(lim, q + 0.5 * (qd + v) * T, qn), np.where(lim, v, vn), lim
 
 
-def test_one_plant_period_is_servo_step_bit_for_bit_with_and_without_limits():
+def _scalar_period(q, qd, u, phi, gam, vmax, amax, T):
+    """One plant period of the servo's rule in plain Python floats, in the kernel's order of operations."""
+    q, qd = list(q), list(qd)
+    lim = [False] * len(q)
+    for i in range(len(q)):
+        qn = phi[i, 0, 0] * q[i] + phi[i, 0, 1] * qd[i] + gam[i, 0] * u[i]
+        vn = phi[i, 1, 0] * q[i] + phi[i, 1, 1] * qd[i] + gam[i, 1] * u[i]
+        acc = (vn - qd[i]) / T
+        if abs(acc) > amax[i] or abs(vn) > vmax[i]:
+            a = min(max(acc, -amax[i]), amax[i])
+            v = min(max(qd[i] + a * T, -vmax[i]), vmax[i])
+            qn, vn, lim[i] = q[i] + 0.5 * (qd[i] + v) * T, v, True
+        q[i], qd[i] = qn, vn
+    return np.array(q), np.array(qd), np.array(lim)
+
+
+def test_servo_step_is_one_plant_period_of_the_rule_bit_for_bit_with_and_without_limits():
+    """The compiled kernel (servo_step = servo_period of one plant period) against the rule in Python floats: equal bit for bit."""
     rng = np.random.default_rng(7)
     sv = JointServo(6, 8.0, 0.7, 2e-3, max_velocity_rad_s=1.0, max_acceleration_rad_s2=20.0)
     q1, qd1 = rng.normal(size=6), np.zeros(6)
     q2, qd2 = q1.copy(), qd1.copy()
-    l1, l2 = np.zeros(6, dtype=bool), np.zeros(6, dtype=bool)
+    l1 = np.zeros(6, dtype=bool)
     hits = 0
     for k in range(400):
         u = q1 + rng.normal(scale=0.3 if k % 50 < 5 else 0.01, size=6)
         servo_step(q1, qd1, u, sv.phi, sv.gamma, sv.max_velocity, sv.max_acceleration, 2e-3, l1)
-        servo_period(q2, qd2, u, sv.phi, sv.gamma, sv.max_velocity, sv.max_acceleration, 2e-3, 1, l2)
+        q2, qd2, l2 = _scalar_period(q2, qd2, u, sv.phi, sv.gamma, sv.max_velocity, sv.max_acceleration, 2e-3)
         assert np.array_equal(q1, q2) and np.array_equal(qd1, qd2) and np.array_equal(l1, l2)
         hits += int(l1.any())
     assert 10 < hits < 390  # both rules taken

@@ -6,11 +6,11 @@ exponential).  Joint velocity and acceleration limits are applied on top:
 when the exact step would exceed them, the sample's acceleration is clipped
 and the joint integrates with the clipped value (trapezoidal position update).
 
-One implementation: :func:`servo_step`, a compiled kernel on plain arrays,
-is what :class:`JointServo` calls and what the closed loop
-(:mod:`dualarm.sim.loop`) calls for both arms; :func:`servo_period` runs it
-several plant periods per command period (the multi-rate plant,
-``[plant] period_s`` finer than the control period).
+One implementation: :func:`servo_period`, a compiled kernel on plain
+arrays, several plant periods per command period with the command held (the
+multi-rate plant, ``[plant] period_s`` finer than the control period), is
+what :class:`JointServo` and the closed loop (:mod:`dualarm.sim.loop`, both
+arms) call; :func:`servo_step` is one plant period of it.
 """
 
 from __future__ import annotations
@@ -48,40 +48,15 @@ def _discretisation(wn_rad_s: float, zeta: float, period_s: float) -> tuple[np.n
 
 
 @njit(cache=True, nogil=True)
-def servo_step(q, qd, u, phi, gam, vmax, amax, T, limited):  # pragma: no cover - compiled
-    """One period of every joint, in place on ``q`` (rad) and ``qd`` (rad/s), command ``u`` (rad).
-
-    ``phi`` (n, 2, 2) and ``gam`` (n, 2) from :func:`servo_discretisation`,
-    limits ``vmax`` (rad/s) and ``amax`` (rad/s^2) per joint, period ``T``
-    (s); ``limited`` (n,) bool receives which joints hit a limit.  The
-    limits act joint by joint (a limited joint takes the clipped
-    acceleration, the others the exact step), so one pass without
-    temporaries does it.
-    """
-    for i in range(q.shape[0]):
-        qn = phi[i, 0, 0] * q[i] + phi[i, 0, 1] * qd[i] + gam[i, 0] * u[i]
-        vn = phi[i, 1, 0] * q[i] + phi[i, 1, 1] * qd[i] + gam[i, 1] * u[i]
-        acc = (vn - qd[i]) / T
-        lim = abs(acc) > amax[i] or abs(vn) > vmax[i]
-        if lim:
-            a = min(max(acc, -amax[i]), amax[i])
-            v = min(max(qd[i] + a * T, -vmax[i]), vmax[i])
-            qn = q[i] + 0.5 * (qd[i] + v) * T
-            vn = v
-        limited[i] = lim
-        q[i] = qn
-        qd[i] = vn
-
-
-@njit(cache=True, nogil=True)
 def servo_period(q, qd, u, phi, gam, vmax, amax, T_plant, substeps, limited):  # pragma: no cover - compiled
     """One command period of every joint as ``substeps`` plant periods ``T_plant`` (s), the command ``u`` (rad) held.
 
-    The multi-rate plant: ``phi``, ``gam`` are the discretisation at the
-    plant period, each plant period is :func:`servo_step`'s (the exact step,
-    or the clipped one at a limit), and ``limited[i]`` is True when joint i
-    hit a limit in any of them.  One plant period (``substeps = 1``) is
-    :func:`servo_step` itself, operation for operation.
+    The servo's one kernel (:func:`servo_step` is one plant period of it):
+    ``phi``, ``gam`` are the discretisation at the plant period; each plant
+    period takes the exact step, or, where that would exceed a joint's
+    acceleration or velocity limit, the clipped acceleration integrated
+    (velocity clipped, trapezoidal position); ``limited[i]`` is True when
+    joint i hit a limit in any of them.
     """
     for i in range(q.shape[0]):
         qi, vi = q[i], qd[i]
@@ -102,8 +77,22 @@ def servo_period(q, qd, u, phi, gam, vmax, amax, T_plant, substeps, limited):  #
         qd[i] = vi
 
 
+@njit(cache=True, nogil=True)
+def servo_step(q, qd, u, phi, gam, vmax, amax, T, limited):  # pragma: no cover - compiled
+    """One period of every joint, in place on ``q`` (rad) and ``qd`` (rad/s), command ``u`` (rad).
+
+    ``phi`` (n, 2, 2) and ``gam`` (n, 2) from :func:`servo_discretisation`,
+    limits ``vmax`` (rad/s) and ``amax`` (rad/s^2) per joint, period ``T``
+    (s); ``limited`` (n,) bool receives which joints hit a limit.  The
+    limits act joint by joint (a limited joint takes the clipped
+    acceleration, the others the exact step), so one pass without
+    temporaries does it.  It is :func:`servo_period` of one plant period.
+    """
+    servo_period(q, qd, u, phi, gam, vmax, amax, T, 1, limited)
+
+
 class JointServo:
-    """Position servos of an n-joint arm (a face over :func:`servo_step` that owns the joint state).
+    """Position servos of an n-joint arm (a face over :func:`servo_period` that owns the joint state).
 
     Parameters
     ----------

@@ -17,7 +17,7 @@ from numba import njit, types
 from dualarm._jitcache import drop_stale
 from dualarm.robot._kin_fk import _n_joints, fk_into, jacob0_into
 
-__all__ = ["angle_axis_into", "ik_lm_chan", "arm_ik_into"]
+__all__ = ["angle_axis_into", "ik_lm_chan", "arm_ik_into", "arm_ik_from_into"]
 
 _PI = 3.14159265358979323846264338327950288  # the C++ PI (== math.pi)
 _PI_X2 = 6.283185307179586  # the C++ PI_x2
@@ -32,6 +32,9 @@ _c_rand = types.ExternalFunction("rand", types.int32())
 _c_pow = types.ExternalFunction("pow", types.float64(types.float64, types.float64))
 
 _jit = njit(cache=True, nogil=True)
+# the allocating kernels that the closed loop's body (compiled without reference counting) calls: numba gives a
+# kernel compiled from such a caller the caller's setting unless the kernel sets its own
+_jit_nrt = njit(cache=True, nogil=True, _nrt=True)
 
 
 # --------------------------------------------------------------------------- IK
@@ -157,12 +160,15 @@ def _chan_step(J, e, wn, A, X, g, piv, dq):
         for k in range(1, 6):
             s = s + J[k, i] * e[k]
         g[i] = s
+    # A is symmetric to the bit (the same products, J[k, i] J[k, j] = J[k, j] J[k, i], summed in the same
+    # order): each pair (i, j), i <= j, computed once and mirrored
     for j in range(n):
-        for i in range(n):
+        for i in range(j + 1):
             s = J[0, i] * J[0, j]
             for k in range(1, 6):
                 s = s + J[k, i] * J[k, j]
             A[i, j] = s
+            A[j, i] = s
     for i in range(n):
         A[i, i] = A[i, i] + wn
     # unblocked LU with partial pivoting (first largest |pivot|), A <- L\U
@@ -317,6 +323,13 @@ def ik_lm_chan(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q):
     Returns ``(ok, residual, iterations)`` with the C++ meanings (see the
     module docstring); ``out_q`` (n,) receives the returned q.
     """
+    return _ik_lm_chan(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q, T, False)
+
+
+@_jit_nrt
+def _ik_lm_chan(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q, T0, have_T0):
+    """:func:`ik_lm_chan`; with ``have_T0``, ``T0`` (4, 4) is the tool pose at q0 (``fk_into`` of q0, to the bit),
+    used instead of computing the first iteration's forward kinematics again."""
     n = out_q.shape[0]
     if n != _n_joints(jtype) or qlim.shape[1] != n:
         raise ValueError("ik_lm_chan: out_q or qlim do not fit the joint table")
@@ -348,7 +361,12 @@ def ik_lm_chan(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q):
     slimit = 1
     while search <= slimit:
         while it_ <= ilimit:
-            fk_into(consts, jtype, q, Te)
+            if have_T0 and search == 1 and it_ == 1 and q0.shape[0] == n:
+                for r in range(4):
+                    for c in range(4):
+                        Te[r, c] = T0[r, c]
+            else:
+                fk_into(consts, jtype, q, Te)
             angle_axis_into(Te, T, e)
             E = _half_sq_err(e)
             if E < tol_E:
@@ -378,6 +396,13 @@ def arm_ik_into(consts, jtype, qlim, T, q0, tol_m, max_iterations, out_q):
     ``q0`` and ``out_q`` may be the same array.  On failure ``out_q`` holds the
     toolbox's random restart (see :func:`ik_lm_chan`), not a useful q.
     """
+    return arm_ik_from_into(consts, jtype, qlim, T, q0, T, False, tol_m, max_iterations, out_q)
+
+
+@_jit_nrt
+def arm_ik_from_into(consts, jtype, qlim, T, q0, T0, have_T0, tol_m, max_iterations, out_q):
+    """:func:`arm_ik_into` given, with ``have_T0``, the tool pose at q0 (``T0`` = ``fk_into`` of q0, 4x4):
+    the same answer to the bit, one forward kinematics fewer (the closed loop has it from the measurement)."""
     # = Python's 0.5 * tol_m**2; the exponent is kept opaque (2.0 for finite tol_m) so that
     # LLVM calls pow instead of squaring
     tol_E = 0.5 * _c_pow(tol_m, 2.0 + 0.0 * tol_m)
@@ -385,7 +410,7 @@ def arm_ik_into(consts, jtype, qlim, T, q0, tol_m, max_iterations, out_q):
     q1 = np.empty(q0.shape[0])
     for i in range(q0.shape[0]):
         q1[i] = q0[i] + 1e-3
-    ok, res, _it = ik_lm_chan(consts, jtype, qlim, T, q0, max_iterations, tol_E, 1.0, out_q)
+    ok, res, _it = _ik_lm_chan(consts, jtype, qlim, T, q0, max_iterations, tol_E, 1.0, out_q, T0, have_T0)
     if not ok:
         ok, res, _it = ik_lm_chan(consts, jtype, qlim, T, q1, 4 * max_iterations, tol_E, 1.0, out_q)
     return ok, res

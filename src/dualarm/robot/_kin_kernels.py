@@ -98,6 +98,7 @@ from dualarm.robot._kin_ik import (  # noqa: F401 - re-exported: the module's na
     _normalise_and_check,
     _rand_q,
     angle_axis_into,
+    arm_ik_from_into,
     arm_ik_into,
     ik_lm_chan,
 )
@@ -109,6 +110,7 @@ __all__ = [
     "angle_axis_into",
     "ik_lm_chan",
     "arm_ik_into",
+    "arm_ik_from_into",
     "kin_table",
     "JOINT_CODES",
     "FLIP",

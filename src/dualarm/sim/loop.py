@@ -67,7 +67,7 @@ from dualarm.coordination.supervisor import (  # noqa: F401 - the supervisor reg
     brake_step, deliver_newest, enter_stop, hold_forecast_into, screen_frame, supervise, supervisor_settings, supervisor_state,
 )
 from dualarm.robot._command_check import CHECK_OK, command_check
-from dualarm.robot._kin_kernels import arm_ik_into, fk_into
+from dualarm.robot._kin_kernels import arm_ik_from_into, fk_into
 from dualarm.plant._mj_kernel import arm_period
 from dualarm.robot.servo import servo_period
 from dualarm.sim._laser_between import laser_between
@@ -247,7 +247,12 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
     if supervised and st.sup[S_STATE] == PROTECTIVE_STOP:
         return _brake(k, pl, st, rc)
     # ---- end of the supervisor region
-    ok, res = arm_ik_into(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, q_s, IK_TOL, IK_ITERATIONS, q_new)
+    # the IK starts at the slave's joints: their tool pose is the measurement's (observe's st.T_st) if they are still the recorded ones
+    q_rec = rc.q_s[k]
+    same = True
+    for c in range(q_s.shape[0]):
+        same &= q_s[c] == q_rec[c]
+    ok, res = arm_ik_from_into(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, q_s, st.T_st, same, IK_TOL, IK_ITERATIONS, q_new)
     if not ok and supervised:  # supervisor region: an unreachable command stops the slave for good
         enter_stop(st.sup, R_IK, -1, res)
         return _brake(k, pl, st, rc)

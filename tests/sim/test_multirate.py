@@ -134,3 +134,48 @@ def test_both_runners_agree_bit_for_bit_with_frames_between_samples():
     a, b = simulate(ph, engine="fused"), simulate(ph, engine="stepwise")
     for f in FIELDS + ("torque_slave", "torque_master"):
         assert np.array_equal(getattr(a.runs["dmc"], f), getattr(b.runs["dmc"], f)), f
+
+
+def test_a_frame_between_samples_sees_the_master_orientation_at_its_own_instant():
+    """The orientation twin of the test above, on a master that turns (paper-orientation: 10 deg of roll and pitch, about
+    0.5 mrad a 4 ms sample): after a frame acquired half-way between two samples, the hold estimator's deviation rotation
+    (read after each sample's observation) is the master's actual orientation then, its joints replayed independently
+    (JointServo at 1 ms, the toolbox's forward kinematics), times the transpose of the plan half-way along the geodesic
+    between the samples (scipy's Slerp); it is not the deviation against the plan at either sample."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from dualarm.coordination.estimator import DEV_R
+    from dualarm.robot import JointServo
+    from dualarm.sim import loop
+    from dualarm.sim.cell import build_cell
+
+    sc = load_scenario("paper-orientation").with_overrides({
+        "timing.period_s": 0.004, "plant.period_s": 0.001, "sensor.rate_hz": 100.0, "timing.samples": 60, "run.transient_s": 0.1, "run.controllers": ["dmc"],
+        "sensor.estimator": "hold", "sensor.noise_std_mm": 0.0, "sensor.latency_ms": 0.0, "sensor.dropout_probability": 0.0})
+    dev_R = {}
+
+    def runner(pl, st, rc, controller, before_step, *a):
+        def seen(q):  # after observe(k): st.steps[0] == k
+            dev_R[int(st.steps[0])] = st.est[DEV_R:DEV_R + 9].reshape(3, 3).copy()
+            if before_step is not None:
+                before_step(q)
+        return loop.run_stepwise(pl, st, rc, controller, seen, *a)
+
+    run = simulate(sc, runner=runner).runs["dmc"]
+    K = len(run.t_s) - 1
+    cell = build_cell(sc)
+    s = sc.servo
+    sv = JointServo(6, s.natural_frequency_hz, s.damping, 0.001, s.max_velocity_rad_s, s.max_acceleration_rad_s2)
+    sv.reset(cell.q_master_plan[0])
+    q_ff, R_plan = cell.master_feedforward(), cell.master_plan[:, :3, :3]
+    checked = 0
+    for k in range(K - 1):
+        for i in range(1, 5):
+            sv.step(q_ff[k])
+            if i == 2 and (4 * k + 2) % 10 == 0:  # the frame of tick 4k+2, half-way: the controller's at sample k+1
+                R_half = Slerp([0.0, 1.0], Rotation.from_matrix(R_plan[k:k + 2]))([0.5]).as_matrix()[0]
+                R_m = cell.master.fk(sv.q)[:3, :3]
+                np.testing.assert_allclose(dev_R[k + 1], R_m @ R_half.T, rtol=0, atol=1e-9)
+                assert min(np.abs(dev_R[k + 1] - R_m @ R_plan[j].T).max() for j in (k, k + 1)) > 1e-5
+                checked += 1
+    assert checked > 8

@@ -11,9 +11,11 @@ unplanned displacement interpolated between the samples) seen from the sensor's 
 slave's joints then).  The frame is the controller's at sample k+1, as a
 sensor's frame waits for the controller's next cycle: stamped k+1 (its
 latency counts from there), with its own sensor pose and the master's plan
-at its instant (interpolated) kept for the latency compensation
-(``State.acq_Ts``, ``acq_plan``, ``acq_off``), so the deviation it gives is
-that of its instant.
+at its instant kept for the latency compensation (``State.acq_Ts``;
+``acq_plan``, the position interpolated between the samples; ``acq_R``, the
+orientation interpolated along the geodesic, ``exp(f log(R_{k+1} R_k^T)) R_k``;
+``acq_off``), so the deviation it gives, position and orientation, is that
+of its instant.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from __future__ import annotations
 from numba import njit
 
 from dualarm._jitcache import drop_stale
-from dualarm.coordination.frames import mul4_into
+from dualarm.coordination.frames import exp_so3_into, log_so3_into, mul3_into, mul3t_into, mul4_into
 from dualarm.coordination.sensor import ACQUIRED, laser_frame
 from dualarm.robot._kin_kernels import fk_into
 
@@ -46,6 +48,12 @@ def laser_between(k, i, pl, st, q_s, q_m):  # pragma: no cover - compiled
     )
     for c in range(3):
         st.acq_plan[j, c] = plan[k, c] + f * (plan[k + 1, c] - plan[k, c])
+    # the orientation plan at the frame's instant: the fraction f of the rotation from sample k to k+1 (R_a, R_b, v3: scratch here)
+    Rp, R_a, R_b, v = pl.R_me_plan, st.R_a, st.R_b, st.v3
+    mul3t_into(Rp[k + 1], Rp[k], R_a)
+    log_so3_into(R_a, v)
+    exp_so3_into(f * v[0], f * v[1], f * v[2], R_b)
+    mul3_into(R_b, Rp[k], st.acq_R[j])
     st.acq_off[j] = True
 
 

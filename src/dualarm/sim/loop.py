@@ -170,10 +170,10 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     # ---- end of the supervisor region
     ja_i = max(ja, 0)
     j = ja_i if pl.est_cfg[0] != 0.0 else k
-    Ts_j, p_j = sensor_hist[j], p_me_plan[j]
+    Ts_j, p_j, R_j = sensor_hist[j], p_me_plan[j], pl.R_me_plan[j]
     if cfg_i[8] != 0 and j == ja_i and st.acq_off[j]:  # acquired between samples: its own instant's sensor pose and plan
-        Ts_j, p_j = st.acq_Ts[j], st.acq_plan[j]
-    estimator_step(est, pl.est_cfg, k, delivered, ja_i, m_pos[ja_i], m_rot[ja_i], True, Ts_j, p_j, pl.R_me_plan[j], True, R_a)
+        Ts_j, p_j, R_j = st.acq_Ts[j], st.acq_plan[j], st.acq_R[j]
+    estimator_step(est, pl.est_cfg, k, delivered, ja_i, m_pos[ja_i], m_rot[ja_i], True, Ts_j, p_j, R_j, True, R_a)
     # ---- supervisor region: the state machine on the estimator's data age
     hold = False
     stop = False

@@ -76,9 +76,9 @@ State = namedtuple(
         "sup_J", "sup_JJ", "sup_q", "sup_b3",  # and scratch: the command check's (Jacobian (6, n), 6x6, a posture), the gate's bounds
         # the physics plant: the slave's MjData (ctrl, qpos, qvel, qfrc_bias, qfrc_actuator), its own memory; scratch
         "ph_s", "ph_acc", "ph_tau", "ph_zero",
-        # a laser frame acquired between samples (stamped at the next): its sensor pose (n, 4, 4), the master's plan there (n, 3) m,
-        # whether the frame of a sample is one (n,); (1, ...) when the laser's instants are all samples
-        "acq_Ts", "acq_plan", "acq_off",
+        # a laser frame acquired between samples (stamped at the next): its sensor pose (n, 4, 4), the master's plan there (n, 3) m
+        # and (n, 3, 3) orientation, whether the frame of a sample is one (n,); (1, ...) when the laser's instants are all samples
+        "acq_Ts", "acq_plan", "acq_R", "acq_off",
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -232,7 +232,8 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
         sensor.last_frame, supervisor_state() if faults is not None else np.zeros(SUP_SIZE),
         np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(6), np.zeros(3),
         *ph_state,
-        np.zeros((n if between else 1, 4, 4)), np.zeros((n if between else 1, 3)), np.zeros(n if between else 1, dtype=np.bool_),
+        np.zeros((n if between else 1, 4, 4)), np.zeros((n if between else 1, 3)), np.zeros((n if between else 1, 3, 3)),
+        np.zeros(n if between else 1, dtype=np.bool_),
     )
     rc = Record(
         np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),

@@ -90,6 +90,7 @@ def test_laser_grid_is_the_plants():
     assert laser_grid(100.0, 0.004, 4, 2) == (10, True)  # 10 ms: 2.5 control periods (on the control grid: 8 ms, 125 Hz)
     assert laser_grid(50.0, 0.002, 2, 10) == (20, False)  # 20 ms: every 10th sample, as without plant periods
     assert laser_grid(300.0, 0.001, 1, 3) == (3, False)  # one plant period a sample: the control grid's rounding, unchanged
+    assert laser_grid(400.0, 0.004, 4, 1) == (2, True)  # 2.5 plant periods: Python's round, the half to the even neighbour (README)
 
 
 def test_a_frame_between_samples_sees_the_master_at_its_own_instant():
@@ -179,3 +180,14 @@ def test_a_frame_between_samples_sees_the_master_orientation_at_its_own_instant(
                 assert min(np.abs(dev_R[k + 1] - R_m @ R_plan[j].T).max() for j in (k, k + 1)) > 1e-5
                 checked += 1
     assert checked > 8
+
+
+def test_the_supervisor_waits_for_the_lasers_real_period_between_samples():
+    """A 100 Hz laser at 4 ms / 1 ms: its frames come every 10 ms, 3 and 2 samples apart in turn (the control grid's rounding
+    says every 2).  With no margin (supervisor.stale_after_ms = 0) and no frame lost the data is never stale: no hold, every
+    frame used.  (A threshold of 2 samples held from the first 3-sample gap on, for the whole run.)"""
+    sc = _between(**{"supervisor.enabled": True, "supervisor.stale_after_ms": 0.0, "sensor.dropout_probability": 0.0,
+                     "sensor.latency_ms": 0.0, "timing.samples": 160})
+    run = simulate(sc).runs["dmc"]
+    assert (run.supervisor_state == 0).all()
+    assert (run.frame_flag == 1).sum() == 65  # a frame every 10 ms in 0.64 s (t = 0, ..., 640 ms), all used

@@ -114,7 +114,11 @@ def supervisor_state() -> np.ndarray:
 
 
 def supervisor_settings(spec, period_s: float, latency_samples: int, every: int, noise_std_m: float) -> np.ndarray:
-    """The kernels' settings from a :class:`~dualarm.task.scenario.SupervisorSpec` and the laser's timing (samples)."""
+    """The kernels' settings from a :class:`~dualarm.task.scenario.SupervisorSpec` and the laser's timing (samples).
+
+    ``every``: the longest gap between two frames, samples (on a multi-rate loop's plant grid the gaps alternate,
+    e.g. 3 and 2 samples for a 100 Hz laser at 4 ms / 1 ms: 3).
+    """
     T = period_s
     nominal = latency_samples + every - 1  # the data's age just before the next frame arrives, samples
     cfg = np.zeros(CFG_SIZE)

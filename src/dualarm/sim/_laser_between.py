@@ -2,7 +2,8 @@
 
 With ``[plant] period_s`` finer than the control period the laser acquires on
 the plant's grid, every ``round(1 / (rate_hz * plant.period_s))`` plant
-periods.  An acquisition that falls between samples k and k+1 (plant period
+periods (Python's ``round``: an exact half goes to the even neighbour, as
+the control grid's :attr:`~dualarm.coordination.sensor.LaserSensor.every`).  An acquisition that falls between samples k and k+1 (plant period
 i of n) is taken there by :func:`laser_between`, called from
 :func:`dualarm.sim.loop.actuate` while it steps the plants: the master's
 actual end at that instant (its joints then: on the physics plant, whose

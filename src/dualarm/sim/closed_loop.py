@@ -39,6 +39,7 @@ from dualarm.coordination.sensor import LaserSensor
 from dualarm.coordination.supervisor import F_FROZEN, F_GATED, F_REACQUIRED, S_FINAL, S_WHY_J, S_WHY_V, supervisor_settings
 from dualarm.errors import ConfigError, MeasurementError, RobotConnectionLost, UnreachableTarget
 from dualarm.sim import loop
+from dualarm.sim._laser_between import laser_grid
 from dualarm.sim._qdmc_fused import joint_move_matrix_into
 from dualarm.sim.cell import Cell, build_cell  # noqa: F401 - build_cell importable from here as before
 from dualarm.sim.cell_cache import CACHE, cell_for
@@ -271,7 +272,11 @@ def supervision(cell: Cell, sensor: LaserSensor):
         return None
     n = cell.samples + 1
     mode, off, lat = laser_fault_arrays(sc, n, cell.period_s, sensor.latency_samples)
-    cfg = supervisor_settings(sc.supervisor, cell.period_s, sensor.latency_samples, sensor.every, cell.sensor.noise_std_m)
+    # the longest gap between two frames' samples: on the plant's grid (sim/_laser_between.py) the gaps of a laser every e plant
+    # periods, n a sample, alternate between floor and ceil(e / n) samples (the control grid's rounding: sensor.every)
+    every_p, _ = laser_grid(sensor.config.rate_hz, cell.period_s, sc.plant_periods, sensor.every)
+    gap = -(-every_p // sc.plant_periods)
+    cfg = supervisor_settings(sc.supervisor, cell.period_s, sensor.latency_samples, gap, cell.sensor.noise_std_m)
     return cfg, mode, off + sensor.frame_fault_offsets(n), lat, plan_transient_rate(cell)
 
 

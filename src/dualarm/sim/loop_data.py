@@ -65,7 +65,9 @@ Plan = namedtuple(
 State = namedtuple(
     "State",
     [
-        "q_s", "qd_s", "q_m", "qd_m", "limited",  # joint states
+        # joint states; limited: the servos' limit flags (6,), scratch: each servo call overwrites them (the master's comes
+        # last, and the loop steps one plant period a call when frames fall between samples), nothing reads them
+        "q_s", "qd_s", "q_m", "qd_m", "limited",
         "T_st", "T_me", "T_des", "T_cmd", "R_a", "R_b", "dev_R", "v3",  # scratch
         "sensor_hist",  # (n, 4, 4) sensor pose by sample
         "m_valid", "m_pos", "m_rot", "counts",  # the laser's frames by acquisition sample, its counts

@@ -61,7 +61,7 @@ def _kept(key, build):
     return value
 
 
-def _build_arm(cell, which: str, q_home, period: str = "control"):
+def _build_arm(cell, which: str, q_home):
     from dualarm.plant.physics import PhysicsArm
     from dualarm.robot.dynamics import arm_dynamics
 
@@ -69,9 +69,8 @@ def _build_arm(cell, which: str, q_home, period: str = "control"):
     p = sc.plant
     arm = cell.slave if which == "slave" else cell.master
     spec = sc.slave.dynamics if which == "slave" else sc.master.dynamics
-    per = sc.plant_periods if period == "control" else 1
     return PhysicsArm(
-        arm_dynamics(arm, spec), cell.period_s if period == "control" else sc.plant_period_s, q_home, substeps=p.substeps * per,
+        arm_dynamics(arm, spec), cell.period_s, q_home, substeps=p.substeps * sc.plant_periods,
         integrator=p.integrator,
         bandwidth_hz=p.bandwidth_hz if p.bandwidth_hz is not None else sc.servo.natural_frequency_hz,
         damping=p.damping if p.damping is not None else sc.servo.damping, friction=p.friction, drive=p.drive,
@@ -79,16 +78,16 @@ def _build_arm(cell, which: str, q_home, period: str = "control"):
     )
 
 
-def physics_arm(cell, which: str, q_home, period: str = "control"):
+def physics_arm(cell, which: str, q_home):
     """A :class:`~dualarm.plant.physics.PhysicsArm` of the cell's ``"slave"`` or ``"master"``, gains at ``q_home``, at rest there.
 
-    ``period = "control"``: one :meth:`~dualarm.plant.physics.PhysicsArm.step` per control period, which is
-    ``scenario.plant_periods`` plant periods of ``plant.substeps`` physics steps each (the set-point held over
-    them all, so this is the plant period's arm stepped that many times, step for step); ``"plant"``: one step
-    per plant period (an emulated robot's own stepping).  Its model is built once per cell, ``q_home`` (rad)
-    and ``period``; each call returns an arm with data of its own.
+    One :meth:`~dualarm.plant.physics.PhysicsArm.step` per control period, which is ``scenario.plant_periods``
+    plant periods of ``plant.substeps`` physics steps each (the set-point held over them all, so this is the
+    plant period's arm stepped that many times, step for step; the one stepping convention, the emulated
+    robot's too).  Its model is built once per cell and ``q_home`` (rad); each call returns an arm with data
+    of its own.
     """
-    tpl = _kept(("arm", which, period) + _key(cell, q_home), lambda: _build_arm(cell, which, q_home, period))
+    tpl = _kept(("arm", which) + _key(cell, q_home), lambda: _build_arm(cell, which, q_home))
     return tpl.fresh()
 
 

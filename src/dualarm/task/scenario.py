@@ -37,9 +37,6 @@ from dualarm.task.schema_control import (  # noqa: F401
 )
 from dualarm.task.schema_paths import PaperPath, SeamPath, TimingSpec  # noqa: F401
 from dualarm.task.schema_plant import DynamicsSpec, PlantSpec  # noqa: F401
-
-#: the most plant periods per control period (``timing.period_s / plant.period_s``)
-MAX_PLANT_PERIODS = 100
 from dualarm.task.schema_sensing import (  # noqa: F401
     _FAULT_REQUIRED,
     FAULT_KEYS,
@@ -51,6 +48,9 @@ from dualarm.task.schema_sensing import (  # noqa: F401
     SupervisorSpec,
     VibrationSpec,
 )
+
+#: the most plant periods per control period (``timing.period_s / plant.period_s``)
+MAX_PLANT_PERIODS = 100
 
 
 def _err(message: str, field: str | None = None) -> ConfigError:

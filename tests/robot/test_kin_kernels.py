@@ -22,6 +22,7 @@ from dualarm.coordination.frames import transform
 from dualarm.errors import UnreachableTarget
 from dualarm.robot import MODEL_NAMES, Arm, DHJoint
 from dualarm.robot import _kin_kernels as kk
+from dualarm.robot._kin_ik import _ik_lm_chan
 
 _srand = ctypes.CDLL(None).srand  # the generator behind the C++ solver's random restart
 
@@ -282,6 +283,18 @@ def test_arm_ik_into_equals_arm_ik():
             assert kk.arm_ik_into(*table, T, q_inout, tol_m, iters, q_inout) == (ok, res)
             if ok:
                 assert np.array_equal(q_inout, q_ref)
+            # given the tool pose at the seed (the closed loop's measurement), the same answer to the bit
+            T0 = np.empty((4, 4))
+            kk.fk_into(table[0], table[1], q, T0)
+            q_from = np.full(6, np.nan)
+            assert kk.arm_ik_from_into(*table, T, q, T0, True, tol_m, iters, q_from) == (ok, res)
+            if ok:
+                assert np.array_equal(q_from, q_ref)
+            # the pose given is the one used: the seed's own pose as the target is solved at the first check,
+            # a wrong pose (T) takes steps
+            tol_E = 0.5 * tol_m**2
+            assert _ik_lm_chan(*table, T0, q, iters, tol_E, 1.0, q_from, T0, True)[2] == 1
+            assert _ik_lm_chan(*table, T0, q, iters, tol_E, 1.0, q_from, T, True)[2] > 1, (name, k)
             # the residual is the one of the last attempt
             tol_E = 0.5 * tol_m**2
             _q1, ok1, res1 = arm._ik_lm(T, q, iters, tol_E)

@@ -191,3 +191,25 @@ def test_the_supervisor_waits_for_the_lasers_real_period_between_samples():
     run = simulate(sc).runs["dmc"]
     assert (run.supervisor_state == 0).all()
     assert (run.frame_flag == 1).sum() == 65  # a frame every 10 ms in 0.64 s (t = 0, ..., 640 ms), all used
+
+
+def test_physics_slave_with_frames_between_samples_is_the_plant_period_arm_stepped_by_hand():
+    """The physics plant on the between-samples path (the slave one plant period at a time, the laser between the samples):
+    the slave's joints are those of a MuJoCo arm built at the 1 ms plant period (plant.substeps physics steps a step),
+    stepped by hand 4 times a sample towards the run's own joint commands (held), from rest at home."""
+    from dualarm.plant.physics import PhysicsArm
+    from dualarm.robot.dynamics import arm_dynamics
+    from dualarm.sim.cell import build_cell
+
+    sc = _between(**{"plant.kind": "mujoco", "dmc.identification_step_mm": 10.0, "dmc.model_length": 100})
+    run = simulate(sc).runs["dmc"]
+    cell, p = build_cell(sc), sc.plant
+    arm = PhysicsArm(arm_dynamics(cell.slave, sc.slave.dynamics), 0.001, cell.q_slave_home, substeps=p.substeps, integrator=p.integrator,
+                     bandwidth_hz=p.bandwidth_hz if p.bandwidth_hz is not None else sc.servo.natural_frequency_hz,
+                     damping=p.damping if p.damping is not None else sc.servo.damping, friction=p.friction, drive=p.drive)
+    gap = 0.0
+    for k in range(len(run.t_s) - 1):
+        for _ in range(4):
+            q = arm.step(run.q_slave_command[k])
+        gap = max(gap, float(np.abs(q - run.q_slave[k + 1]).max()))
+    assert gap < 1e-12

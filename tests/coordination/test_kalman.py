@@ -22,43 +22,76 @@ Z3, I3, I4 = np.zeros(3), np.eye(3), np.eye(4)
 
 
 class TextbookMMAE:
-    """A bank of independent 4-state Kalman filters per axis, in matrices."""
+    """A bank of independent Kalman filters per axis, in matrices: drift + one or two oscillators a model."""
 
     def __init__(self, freqs_hz, R, qd, qo, p0):
-        self.w = 2 * np.pi * np.asarray(freqs_hz)
-        self.R, self.qd, self.qo = R, qd, qo
+        self.models = [(2 * np.pi * f,) for f in freqs_hz]
+        self.R, self.qd, self.qo, self.p0 = R, qd, qo, p0
         self.x = None
-        self.P = np.array([np.diag([p0[0], p0[1], p0[2], p0[2]]) for _ in self.w])
-        self.logw = np.zeros((3, len(self.w)))
-        self.H = np.array([[1.0, 0.0, 1.0, 0.0]])
+        self.P = [np.diag([p0[0], p0[1], p0[2], p0[2]]) for _ in self.models]
+        self.logw = np.zeros((3, len(self.models)))
 
-    def F(self, w, dt):
-        c, s = math.cos(w * dt), math.sin(w * dt)
-        return np.array([[1, dt, 0, 0], [0, 1, 0, 0], [0, 0, c, s], [0, 0, -s, c]], dtype=float)
+    @staticmethod
+    def H(n):
+        return np.array([[1.0, 0.0] + [1.0, 0.0] * ((n - 2) // 2)])
 
-    def Q(self, dt):
-        q, o = self.qd, self.qo
-        return np.array([[q * dt**3 / 3, q * dt**2 / 2, 0, 0], [q * dt**2 / 2, q * dt, 0, 0], [0, 0, o * dt, 0], [0, 0, 0, o * dt]])
+    def F(self, ws, dt):
+        F = np.zeros((2 + 2 * len(ws),) * 2)
+        F[:2, :2] = [[1, dt], [0, 1]]
+        for i, w in enumerate(ws):
+            c, s = math.cos(w * dt), math.sin(w * dt)
+            F[2 + 2 * i : 4 + 2 * i, 2 + 2 * i : 4 + 2 * i] = [[c, s], [-s, c]]
+        return F
+
+    def Q(self, n, dt):
+        Q = np.diag([0.0, 0.0] + [self.qo * dt] * (n - 2))
+        Q[:2, :2] = self.qd * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+        return Q
+
+    def set_pairs(self, pairs_hz, M, axis):
+        """The two-oscillator models (replacing any) from axis' best model: a pair whole, or one oscillator into the nearer slot, the other at rest."""
+        src = int(np.argmax(self.logw[axis]))
+        Ps, xs, lw = self.P[src], [self.x[c][src] for c in range(3)], self.logw[:, src].copy()
+        del self.models[M:], self.P[M:]
+        self.logw = self.logw[:, :M]
+        xl = [list(self.x[c][:M]) for c in range(3)]
+        f_src = self.models[src][0] / (2 * np.pi) if src < M else None
+        for f1, f2 in pairs_hz:
+            if f_src is None:
+                idx = [0, 1, 2, 3, 4, 5]
+                P = Ps.copy()
+            else:
+                idx = [0, 1, 2, 3] if abs(math.log(f_src / pairs_hz[4][0])) <= abs(math.log(f_src / pairs_hz[4][1])) else [0, 1, 4, 5]
+                P = np.diag([self.p0[2]] * 6)
+                P[np.ix_(idx, idx)] = Ps
+            self.P.append(P)
+            self.models.append((2 * np.pi * f1, 2 * np.pi * f2))
+            for c in range(3):
+                x = np.zeros(6)
+                x[idx] = xs[c]
+                xl[c].append(x)
+        self.x = xl
+        self.logw = np.c_[self.logw, np.repeat(lw[:, None] - math.log(len(pairs_hz)), len(pairs_hz), axis=1)]
 
     def update(self, t, z):
         z = np.asarray(z, dtype=float)
         if self.x is None:
-            self.x = np.zeros((3, len(self.w), 4))
-            self.x[:, :, 0] = z[:, None]
+            self.x = [[np.r_[z[c], 0.0, 0.0, 0.0] for _ in self.models] for c in range(3)]
             self.t = t
             return
         dt = t - self.t
         self.t = t
-        for i, w in enumerate(self.w):
-            F = self.F(w, dt)
-            P = F @ self.P[i] @ F.T + self.Q(dt)
-            S = (self.H @ P @ self.H.T)[0, 0] + self.R
-            K = P @ self.H.T / S
-            self.P[i] = (np.eye(4) - K @ self.H) @ P
+        for i, ws in enumerate(self.models):
+            n = 2 + 2 * len(ws)
+            F, H = self.F(ws, dt), self.H(n)
+            P = F @ self.P[i] @ F.T + self.Q(n, dt)
+            S = (H @ P @ H.T)[0, 0] + self.R
+            K = P @ H.T / S
+            self.P[i] = (np.eye(n) - K @ H) @ P
             for c in range(3):
-                x = F @ self.x[c, i]
-                r = z[c] - (self.H @ x)[0]
-                self.x[c, i] = x + K[:, 0] * r
+                x = F @ self.x[c][i]
+                r = z[c] - (H @ x)[0]
+                self.x[c][i] = x + K[:, 0] * r
                 self.logw[c, i] += -0.5 * (math.log(S) + r * r / S)
         self.logw = np.maximum(self.logw - self.logw.max(axis=1, keepdims=True), kb.LOGW_FLOOR)
 
@@ -69,10 +102,11 @@ class TextbookMMAE:
             w = np.exp(self.logw[c])
             w /= w.sum()
             mus, ss = [], []
-            for i, om in enumerate(self.w):
-                F = self.F(om, tau)
-                mus.append((self.H @ F @ self.x[c, i])[0])
-                ss.append((self.H @ (F @ self.P[i] @ F.T + self.Q(tau)) @ self.H.T)[0, 0])
+            for i, ws in enumerate(self.models):
+                n = 2 + 2 * len(ws)
+                F, H = self.F(ws, tau), self.H(n)
+                mus.append((H @ F @ self.x[c][i])[0])
+                ss.append((H @ (F @ self.P[i] @ F.T + self.Q(n, tau)) @ H.T)[0, 0])
             mus, ss = np.array(mus), np.array(ss)
             mean[c] = w @ mus
             var[c] = w @ (ss + mus**2) - mean[c] ** 2
@@ -87,16 +121,17 @@ def step(est, k, j=None, z=None):
         estimator_step(est.state, est._cfg, k, True, j, np.asarray(z, dtype=float), I3, False, I4, Z3, I3, False, np.empty((3, 3)))
 
 
-def bank(noise=2e-5, horizon=50, every=1, shrink=True, qd=1e-8, qo=1e-8, models=16, band=(0.5, 12.0)):
+def bank(noise=2e-5, horizon=50, every=1, shrink=True, qd=1e-8, qo=1e-8, models=16, band=(0.5, 12.0), latency=0):
     return MasterEndEstimator(True, None, T, kind="kalman", noise_std_m=noise, horizon_samples=horizon, measure_every=every,
-                              drift_psd=qd, vibration_psd=qo, models=models, band_hz=band, shrink=shrink)
+                              drift_psd=qd, vibration_psd=qo, models=models, band_hz=band, shrink=shrink, latency_samples=latency)
 
 
 def test_bank_equals_textbook_filter_on_late_irregular_and_dropped_measurements():
     rng = np.random.default_rng(12)
     est = bank(noise=3e-5, models=7, qd=1e-6, qo=1e-7)
-    est._cfg[kb.C0 + kb.C_SKIP] = 0.0  # every model in the trajectory: the exact mixture
-    est._cfg[kb.C0 + kb.C_SHRINK] = 0.0
+    exact(est)
+    est._cfg[kb.C0 + kb.C_SSTOL] = 0.0  # every covariance propagated
+    est._cfg[kb.C0 + kb.C_SPEC] = 0.0  # one-oscillator models only
     ref = TextbookMMAE(est.freqs_hz, (3e-5) ** 2, 1e-6, 1e-7, (1e-6, 1e-6, 1e-6))
     lat = 13
     n = 900
@@ -110,8 +145,6 @@ def test_bank_equals_textbook_filter_on_late_irregular_and_dropped_measurements(
         j += int(rng.integers(1, 7))
     delivered = {j + lat: j for j in acq}
     z = truth + 3e-5 * rng.standard_normal((n, 3))
-    M = len(est.freqs_hz)
-    pb, xb, wb, tb, _ = kb.block_offsets(M, int(est._cfg[kb.C0 + kb.C_L]))
     checked = 0
     for k in range(n):
         if k in delivered:
@@ -122,16 +155,77 @@ def test_bank_equals_textbook_filter_on_late_irregular_and_dropped_measurements(
             step(est, k)
         if ref.x is None or k % 7:
             continue
-        np.testing.assert_allclose(est.state[xb : xb + 12 * M].reshape(3, M, 4), ref.x, rtol=1e-10, atol=1e-16)
-        np.testing.assert_allclose(est.state[pb : pb + 16 * M].reshape(M, 4, 4), ref.P, rtol=1e-10, atol=1e-20)
-        np.testing.assert_allclose(est.state[wb : wb + 3 * M].reshape(3, M), ref.logw, rtol=1e-10, atol=1e-9)
-        # now and over the horizon: the trajectory is the textbook mixture predicted from the last acquisition
-        for h in (0.0, 7 * T, 50 * T):
-            mean, var = ref.predict((k - ref.t / T) * T + h)
-            np.testing.assert_allclose(est.deviation_at([h])[0], mean, rtol=1e-9, atol=1e-14)
-            np.testing.assert_allclose(est.prediction_std([h])[0], np.sqrt(var), rtol=1e-8, atol=1e-14)
+        compare(est, ref, k, rtol=1e-10)
         checked += 1
     assert checked > 80
+
+
+def exact(est):
+    """The bank's own mixture, every model in its trajectory, not shrunk, not weighed against holding or the plan."""
+    for key in (kb.C_SKIP, kb.C_WSKIP, kb.C_SHRINK, kb.C_ETC):
+        est._cfg[kb.C0 + key] = 0.0
+
+
+def compare(est, ref, k, rtol, atol_m=1e-16):
+    """Kernel against textbook: covariances to rtol, states and means to rtol or atol_m, std to 100 rtol; weights to 1e-9 nats or rtol."""
+    M = len(est.freqs_hz)
+    pb, xb, wb, _, _, _ = kb.block_offsets(M, int(est._cfg[kb.C0 + kb.C_L]))
+    MT = M + kb.NP
+    on = [m for m in range(MT) if est.state[pb + kb.MSZ * m + kb.MACT] != 0.0]
+    assert len(on) == len(ref.models)
+    for m in on:
+        n = len(ref.P[m])
+        o = pb + kb.MSZ * m
+        np.testing.assert_allclose(est.state[o : o + 36].reshape(6, 6)[:n, :n], ref.P[m], rtol=rtol, atol=1e-20)
+        for c in range(3):
+            # the rate (m/s) to atol_m over a 50 ms horizon
+            atol = np.r_[atol_m, atol_m / 0.05, [atol_m] * (n - 2)]
+            err = np.abs(est.state[xb + 6 * (c * MT + m) :][:n] - ref.x[c][m])
+            assert np.all(err <= atol + rtol * np.abs(ref.x[c][m])), (m, c, err)
+    np.testing.assert_allclose(est.state[wb : wb + 3 * MT].reshape(3, MT)[:, on], ref.logw, rtol=rtol, atol=1e-9 if atol_m < 1e-12 else 1e-3)
+    # now and over the horizon: the trajectory is the textbook mixture predicted from the last acquisition
+    for h in (0.0, 7 * T, 50 * T):
+        mean, var = ref.predict((k - ref.t / T) * T + h)
+        np.testing.assert_allclose(est.deviation_at([h])[0], mean, rtol=10 * rtol, atol=max(1e-14, atol_m))
+        np.testing.assert_allclose(est.prediction_std([h])[0], np.sqrt(var), rtol=100 * rtol, atol=1e-14)
+
+
+def test_two_tones_add_two_oscillator_models_equal_to_the_textbook_filter_in_steady_state():
+    """Regular 1 kHz laser, 20 ms late, 0.15 mm at 2 Hz + 0.1 mm at 7 Hz on z: the spectrum's two peaks start the pairs; steady-state gains.
+
+    A steady model keeps its covariance while the textbook's still creeps
+    toward the Riccati fixed point (relative 5e-3 here, the drift rate's), its gain relative
+    1e-8 a step (it creeps on after): states and forecasts agree to 0.2 um on a 0.25 mm signal.
+    """
+    rng = np.random.default_rng(5)
+    est = bank(noise=2e-5, models=32)
+    exact(est)
+    ref = TextbookMMAE(est.freqs_hz, (2e-5) ** 2, 1e-8, 1e-8, (1e-6, 1e-6, 1e-6))
+    n, lat = 2500, 20
+    t = np.arange(n) * T
+    z = np.zeros((n, 3))
+    z[:, 2] = 1.5e-4 * np.sin(2 * np.pi * 2 * t) + 1e-4 * np.sin(2 * np.pi * 7 * t)
+    z += 2e-5 * rng.standard_normal((n, 3))
+    M = len(est.freqs_hz)
+    seeds, steady = 0, 0
+    for k in range(n):
+        if k < lat:
+            step(est, k)
+            continue
+        seed = est.state[kb.KB + kb.K_SEED], est.pair_hz
+        step(est, k, k - lat, z[k - lat])
+        ref.update((k - lat) * T, z[k - lat])
+        if est.pair_hz is not None and (seed[1] is None or not np.array_equal(seed[1], est.pair_hz)):
+            ref.set_pairs(est.pair_hz, M, axis=2)
+            seeds += 1
+        pb = kb.block_offsets(M, int(est._cfg[kb.C0 + kb.C_L]))[0]
+        steady = max(steady, int(sum(est.state[pb + kb.MSZ * m + kb.MSTEADY] for m in range(M + kb.NP))))
+        if k % 100 == 0:
+            compare(est, ref, k, rtol=5e-3, atol_m=2e-7)
+    assert seeds >= 1 and steady >= M // 2  # the pairs were started, covariances went steady
+    p = est.pair_hz[4]
+    assert abs(p[0] - 2.0) < 0.2 and abs(p[1] - 7.0) < 0.7, p
+    assert est.model_weights[2, M:].sum() > 0.99
 
 
 def test_sinusoid_at_a_bank_frequency_is_predicted_with_vanishing_error():
@@ -171,17 +265,26 @@ def test_prediction_std_grows_over_the_horizon_and_is_infinite_before_any_measur
     assert np.all(MasterEndEstimator(filter_hz=20.0).prediction_std([0.0, 0.05]) == 0.0)
 
 
-@pytest.mark.parametrize("case", range(8))
-def test_never_worse_than_not_tracking(case):
-    """Random vibration frequency in the bank's band (0.5-12 Hz), amplitude and latency (0-80 ms): prediction over latency + 25 ms."""
-    rng = np.random.default_rng(100 + case)
-    f, A, lat = rng.uniform(0.5, 12.0), rng.uniform(0.02e-3, 0.5e-3), int(rng.uniform(0, 80))
+@pytest.mark.parametrize("tones, case", [(1, c) for c in range(8)] + [(2, c) for c in range(6)])
+def test_never_worse_than_not_tracking(tones, case):
+    """Random vibration frequencies in the bank's band (0.5-12 Hz; two tones at least 1.5x apart), amplitudes and latency (0-80 ms).
+
+    The prediction over latency + 25 ms, from 1 s on.
+    """
+    rng = np.random.default_rng(100 * tones + case)
+    lat = int(rng.uniform(0, 80))
     noise = 2e-5
     n, lead = 4000, 25
     t = np.arange(n) * T
-    d = A * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    d = np.zeros(n)
+    fs = [rng.uniform(0.5, 12.0)]
+    if tones == 2:
+        fs.append(rng.uniform(fs[0] * 1.5, 12.0) if fs[0] * 1.5 < 12.0 else rng.uniform(0.5, fs[0] / 1.5))
+    for f in fs:
+        d += rng.uniform(0.02e-3, 0.5e-3 / tones) * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    f, A = fs, np.sqrt(2) * d.std()
     z = d + noise * rng.standard_normal(n)
-    est = bank(noise=noise)
+    est = bank(noise=noise, models=32, latency=lat)  # the scenarios' bank
     pred = np.zeros(n)
     for k in range(n):
         if k >= lat:
@@ -192,7 +295,7 @@ def test_never_worse_than_not_tracking(case):
     s = slice(1000, n - lead)
     err = d[1000 + lead :] - pred[s]
     rms, none = np.sqrt(np.mean(err**2)), np.sqrt(np.mean(d[1000 + lead :] ** 2))
-    assert rms < none, f"f {f:.2f} Hz, A {A * 1e3:.3f} mm, latency {lat} ms: {rms * 1e3:.4f} mm vs {none * 1e3:.4f} mm"
+    assert rms < none, f"f {np.round(f, 2)} Hz, A {A * 1e3:.3f} mm, latency {lat} ms: {rms * 1e3:.4f} mm vs {none * 1e3:.4f} mm"
 
 
 def test_estimator_kinds_and_their_contradictions():

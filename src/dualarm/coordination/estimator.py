@@ -361,13 +361,30 @@ class MasterEndEstimator:
 
     @property
     def model_weights(self) -> np.ndarray:
-        """The bank's model weights per axis (3, models), each row summing to 1 (frequencies: :attr:`freqs_hz`)."""
+        """The bank's model weights per axis (3, models + kalman.NP), each row summing to 1.
+
+        Columns 0 .. models - 1: the one-oscillator models (frequencies
+        :attr:`freqs_hz`); then the two-oscillator models (:attr:`pair_hz`),
+        zero while they are not in the set.
+        """
         if self._bank is None:
             raise AttributeError("model_weights: only the 'kalman' estimator has a bank")
         M = len(self.freqs_hz)
-        wb = kb.block_offsets(M, int(self._bank[kb.C_L]))[2]
-        w = np.exp(self._st[wb : wb + 3 * M].reshape(3, M))
+        pb, _, wb, _, _, _ = kb.block_offsets(M, int(self._bank[kb.C_L]))
+        MT = M + kb.NP
+        act = self._st[pb + kb.MACT : pb + kb.MSZ * MT : kb.MSZ] != 0.0
+        w = np.exp(self._st[wb : wb + 3 * MT].reshape(3, MT)) * act
         return w / w.sum(axis=1, keepdims=True)
+
+    @property
+    def pair_hz(self) -> np.ndarray | None:
+        """The two-oscillator models' frequencies (Hz), (NP, 2); None while they are not in the set."""
+        if self._bank is None or self._st[kb.KB + kb.K_ON] == 0.0:
+            return None
+        M = len(self.freqs_hz)
+        pb = kb.block_offsets(M, int(self._bank[kb.C_L]))[0]
+        o = pb + kb.MSZ * (M + np.arange(kb.NP))
+        return np.c_[self._st[o + kb.MW], self._st[o + kb.MW + 1]] / (2 * math.pi)
 
     def update(self, k: int, meas: Measurement | None, T_w_sensor_at, p_w_me_plan_at, R_w_me_plan_at=None) -> np.ndarray:
         """Fold in a delivered measurement (if any) and return the current position deviation estimate (m).
@@ -399,4 +416,4 @@ class MasterEndEstimator:
 __all__ = ["MasterEndEstimator", "deviation_at_into", "estimator_state", "estimator_step"]
 
 # the kernels above call frames' kernels: a change there must recompile them
-drop_stale(estimator_step, __file__, ["coordination/frames.py", "coordination/kalman.py", "coordination/sensor.py"])
+drop_stale(estimator_step, __file__, ["coordination/frames.py", "coordination/kalman.py", "coordination/kalman_model.py", "coordination/sensor.py"])

@@ -1,33 +1,65 @@
 """A bank of Kalman filters for the master end's deviation: drift plus vibration, in the measurement's own time.
 
-The motion model (per world axis, one filter per model i of the bank): the
-deviation is ``z = p + x + noise``, with
+The motion model (per world axis, one filter per model of the bank): the
+deviation is ``z = p + x_1 (+ x_2) + noise``, with
 
 * a smooth drift ``p``: an integrated random walk (``p' = v``, ``v'`` white
   noise of power spectral density ``q_drift``, m^2/s^3), the "nearly
   constant velocity" model (Bar-Shalom, Li & Kirubarajan, *Estimation with
   Applications to Tracking and Navigation*, Wiley 2001, sec. 6.2);
-* a vibration ``x``: a harmonic oscillator at the model's fixed frequency
-  ``f_i`` (the quadrature pair ``(x, y)`` turns by ``omega_i dt``), its
+* one or two vibrations ``x_k``: harmonic oscillators at the model's fixed
+  frequencies (each quadrature pair ``(x, y)`` turns by ``omega dt``), their
   amplitude and phase a random walk of PSD ``q_osc`` (m^2/s);
 * measurement noise of variance ``R`` (the laser's ``noise_std``^2, floored at
   (1 um)^2 so that an ideal sensor still gives a well-posed filter).
 
-The vibration's frequency is found online by multiple-model adaptive
+The vibration's frequencies are found online by multiple-model adaptive
 estimation (MMAE: Magill, "Optimal adaptive estimation of sampled stochastic
-processes", IEEE TAC 10(4), 1965; Bar-Shalom et al. sec. 11.6.2): ``M``
-models with frequencies log-spaced over a band, each weighted by the
-likelihood of its innovations (log domain, normalised to the best, floored
-at exp(-50) so a model can come back); the estimate is the weighted mixture,
-its variance includes the spread of the models' means.
+processes", IEEE TAC 10(4), 1965; Bar-Shalom et al. sec. 11.6.2), with the
+model set adapted to the data as in variable-structure multiple-model
+estimation (Li & Bar-Shalom, "Multiple-model estimation with variable
+structure", IEEE TAC 41(4), 1996):
+
+1. ``M`` one-oscillator models (drift + oscillator, 4 states), frequencies
+   log-spaced over a band, each weighted by the likelihood of its innovations
+   (log domain, normalised to the best, floored at exp(-50) so that a model
+   can come back).
+2. A spectrum of the deviation at the same ``M`` frequencies, an
+   exponentially weighted discrete Fourier transform (time constant
+   ``spectrum_tc``; a sliding DFT, Jacobsen & Lyons, "The sliding DFT", IEEE
+   Signal Processing Magazine 20(2), 2003).  A tone gives its bin a
+   Lorentzian peak: ``1/|X|^2`` is a parabola in the frequency, so the parabola
+   through a peak's bin and its two neighbours puts the tone's frequency at its
+   vertex (exact for one tone in steady state).  When an axis shows a second
+   peak (an interior local maximum at least ``peak_ratio`` of the largest, and
+   far above the noise's level), one oscillator cannot hold both tones:
+   ``NP`` = 9 two-oscillator models (drift + two oscillators, 6 states) at the
+   two peaks' frequencies, each times 1 - ``spread``, 1, 1 + ``spread``, join
+   the set (started from the best model's state and covariance, sharing its
+   weight; again when the peaks move by more than half the spread, checked
+   every 0.1 s).  With a single tone there is no second peak and the set is
+   stage 1 alone.
+
+The estimate is the weighted mixture of every model in the set, its variance
+includes the spread of the models' means.
 
 Each measurement is folded in at the sample it was *acquired* (its latency
 known), with ``dt`` the time since the previous one: a late, irregular or
 dropped measurement is handled exactly.  The filters' covariances depend on
 ``dt`` only, not on the data, so one covariance per model serves the three
-axes.  After each measurement the mixture is predicted (closed form per
-model) from the acquisition to now and over the controller's horizon, once,
-into a trajectory in the state array; :func:`traj_at` reads it.
+axes.  At a regular rate they converge (the discrete Riccati recursion,
+Anderson & Moore, *Optimal Filtering*, 1979, ch. 4): once a model's
+gain and innovation variance change by less than ``ss_tol`` (relative,
+each entry) from one measurement to the next at the same ``dt``, its gain and innovation variance are kept and its
+covariance is no longer propagated while ``dt`` stays the same (the
+steady-state filter); another ``dt`` (a late, dropped or irregular
+measurement) takes the full update again from the kept covariance.
+
+After each measurement the mixture is predicted (closed form per model) from
+the acquisition to now and over the controller's horizon, once, into a
+trajectory in the state array; :func:`traj_at` reads it.  A model whose
+weight is below ``weight_skip``, or an oscillator whose weighted amplitude is
+below ``amp_skip`` (m), is left out of the trajectory (not of the weights).
 
 Shrinkage toward the plan: the predicted deviation ``mu`` of mixture
 variance ``var`` is used as ``mu * mu^2 / (mu^2 + var)`` (a Wiener-type gain
@@ -36,202 +68,182 @@ falls back toward the plan (no tracking) instead of extrapolating into
 trouble.  The variance is computed at the trajectory's two ends and
 interpolated linearly between them.
 
+The model variance does not see a model that is wrong (while the bank has
+not found the frequencies, or a motion no model covers), so the forecast is
+also judged by what it did: the forecast for ``latency + horizon / 2``
+samples ahead is kept until that sample's measurement arrives, and the faded
+mean square of its realised error (``error_tc`` seconds, at least 40
+measurements) is set against that of the plan (the deviation itself).  The
+trajectory is the shrunk forecast times ``e_plan^-2 / (e_bank^-2 +
+e_plan^-2)`` (each less the laser's variance; the plan's term ramped in
+from 20 to 60 realised errors, so that the first few do not decide): a
+combination of forecasts by
+the inverse squares of their realised errors (Bates & Granger, "The
+combination of forecasts", Operational Research Quarterly 20(4), 1969, weigh
+by inverse mean square errors; squared here so that a forecast several times
+better than the plan keeps almost all of its weight).  A forecast worse than
+not tracking thus gives way to the plan, one far better keeps it.
+
 Layout of the bank's block in the estimator's state (offsets from ``KB``)
-and of its settings are given by the constants below; the arithmetic is
-tested against a textbook matrix Kalman filter in the tests.
+and of its settings: :mod:`dualarm.coordination.kalman_model`; the
+arithmetic is tested against a textbook matrix Kalman filter in the tests.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
-#: the bank's block in the state array starts here: flag (1 = Kalman bank in use)
-KB = 32
-#: offsets in the block: has a measurement, its sample, trajectory's first sample, now, period (s), updates, models
-K_HAS, K_J, K_BASE, K_NOW, K_T, K_UPD, K_M = 1, 2, 3, 4, 5, 6, 7
-K_HEAD = 8
-#: settings (offsets from the estimator's own 5): models, trajectory length, horizon (samples), R (m^2),
-#: q_drift (m^2/s^3), q_osc (m^2/s), initial variances (position m^2, rate (m/s)^2, oscillator m^2), shrink (0/1),
-#: weight below which a model is left out of the trajectory, then the models' angular frequencies (rad/s)
-C0 = 5
-C_M, C_L, C_H, C_R, C_QD, C_QO, C_P0, C_V0, C_O0, C_SHRINK, C_SKIP = range(11)
-C_OMEGA = 11
-#: workspace floats in the state (two 4x4 matrices)
-SCRATCH = 32
-#: floor of the log weights (relative to the best model)
-LOGW_FLOOR = -50.0
-#: floor of the measurement variance (m^2): (1 um)^2
-R_FLOOR = 1e-12
+from dualarm._jitcache import drop_stale
+from dualarm.coordination.kalman_model import (  # noqa: F401 - the bank's layout and settings, used through this module
+    AMP_SKIP, C0, CHECK_S, C_ETC, C_H, C_L, C_LEAD, C_M, C_O0, C_OMEGA, C_P0, C_QD, C_QO, C_R, C_RATIO, C_SHRINK,
+    C_SKIP, C_SPEC, C_SPREAD, C_SSTOL, C_V0, C_WSKIP, ERROR_MIN, ERROR_N, ERROR_TC, KB, K_BASE, K_E, K_EW, K_HAS,
+    K_HEAD, K_J, K_J0, K_M, K_NOW, K_ON, K_SEED, K_T, K_TB, K_UPD, K_W1, K_W2, LOGW_FLOOR, MACT, MCS, MCT, MDT, MK,
+    MLS, MP, MS, MSTEADY, MSZ, MW, NP, PEAK_RATIO, PEAK_SNR, R_FLOOR, SPECTRUM_TC, SPREAD, SS_TOL, WARMUP,
+    WEIGHT_SKIP, _full_update, _layout, _omegas, _peak, _seed, _spectrum, _start_model, bank_settings, bank_state,
+    block_offsets, scratch_size,
+)
 
 
-def block_offsets(M: int, L: int) -> tuple[int, int, int, int, int]:
-    """Offsets in the state of: covariances (M x 4 x 4), states (3 x M x 4), log weights (3 x M), trajectory (L x 3); and the size.
-
-    Between the weights and the trajectory, SCRATCH floats of workspace (the
-    kernels allocate nothing).
-    """
-    pb = KB + K_HEAD
-    xb = pb + 16 * M
-    wb = xb + 12 * M
-    tb = wb + 3 * M + SCRATCH
-    return pb, xb, wb, tb, tb + 3 * L
-
-
-def bank_settings(freqs_hz, noise_std_m: float, q_drift: float, q_osc: float, horizon: int, every: int,
-                  shrink: bool = True, skip_weight: float = 1e-6, p0=(1e-6, 1e-6, 1e-6), latency: int = 0) -> np.ndarray:
-    """The bank's settings (appended to the estimator's): see ``C_*``.
-
-    The trajectory starts at the last measurement's acquisition and spans
-    ``latency + every + horizon + 2`` samples (a later sample predicts anew).
-    """
-    f = np.asarray(freqs_hz, dtype=float).reshape(-1)
-    L = int(horizon) + int(every) + int(latency) + 2
-    head = [f.size, L, int(horizon), max(float(noise_std_m) ** 2, R_FLOOR), q_drift, q_osc, p0[0], p0[1], p0[2],
-            1.0 if shrink else 0.0, skip_weight]
-    return np.concatenate([np.asarray(head, dtype=float), 2.0 * math.pi * f])
-
-
-def bank_state(st_head: np.ndarray, M: int, L: int, period_s: float) -> np.ndarray:
-    """The estimator's state ``st_head`` grown by a fresh bank's block."""
-    st = np.zeros(block_offsets(M, L)[4])
-    st[: st_head.size] = st_head
-    st[KB] = 1.0
-    st[KB + K_T] = period_s
-    st[KB + K_M] = M
-    return st
+@njit(cache=True, nogil=True)
+def _realised(st, cfg, j, d, dt):  # pragma: no cover - compiled
+    """The forecast once made for sample j (and the plan's, 0) against its measurement ``d``: faded squared errors."""
+    M, L = int(cfg[C0 + C_M]), int(cfg[C0 + C_L])
+    sp = _layout(cfg)[3]
+    ro = sp + 6 * M + 4 * (int(j) % L)
+    if st[ro] != j or cfg[C0 + C_ETC] <= 0.0:
+        return
+    lam = math.exp(-dt / max(cfg[C0 + C_ETC], ERROR_N * dt))
+    st[KB + K_EW] = lam * st[KB + K_EW] + 1.0
+    for c in range(3):
+        e = d[c] - st[ro + 1 + c]
+        st[KB + K_E + c] = lam * st[KB + K_E + c] + e * e
+        st[KB + K_E + 3 + c] = lam * st[KB + K_E + 3 + c] + d[c] * d[c]
 
 
 @njit(cache=True, nogil=True)
 def bank_update(st, cfg, j, d):  # pragma: no cover - compiled
-    """Fold the deviation ``d`` (3, m) acquired at sample ``j`` into every model of the bank."""
-    M, L = int(cfg[C0 + C_M]), int(cfg[C0 + C_L])
-    pb = KB + K_HEAD
-    xb = pb + 16 * M
-    wb = xb + 12 * M
-    R = cfg[C0 + C_R]
+    """Fold the deviation ``d`` (3, m) acquired at sample ``j`` into every model of the set."""
+    M = int(cfg[C0 + C_M])
+    MT = M + NP
+    pb, xb, wb, sp, sc = _layout(cfg)
     if st[KB + K_HAS] == 0.0:
         st[KB + K_HAS] = 1.0
         st[KB + K_J] = j
-        for i in range(M):
-            for a in range(16):
-                st[pb + 16 * i + a] = 0.0
-            st[pb + 16 * i + 0] = cfg[C0 + C_P0]
-            st[pb + 16 * i + 5] = cfg[C0 + C_V0]
-            st[pb + 16 * i + 10] = cfg[C0 + C_O0]
-            st[pb + 16 * i + 15] = cfg[C0 + C_O0]
+        st[KB + K_J0] = j
+        st[KB + K_ON] = 0.0
+        st[KB + K_SEED] = j
+        for m in range(MT):
+            o = pb + MSZ * m
+            for a in range(MSZ):
+                st[o + a] = 0.0
             for c in range(3):
-                o = xb + 4 * (c * M + i)
-                st[o] = d[c]
-                st[o + 1] = 0.0
-                st[o + 2] = 0.0
-                st[o + 3] = 0.0
-                st[wb + c * M + i] = 0.0
+                ox = xb + 6 * (c * MT + m)
+                for a in range(6):
+                    st[ox + a] = 0.0
+                st[wb + c * MT + m] = 0.0
+            if m >= M:
+                continue
+            st[o + 0] = cfg[C0 + C_P0]
+            st[o + 7] = cfg[C0 + C_V0]
+            st[o + 14] = cfg[C0 + C_O0]
+            st[o + 21] = cfg[C0 + C_O0]
+            _start_model(st, cfg, o, 4, cfg[C0 + C_OMEGA + m], 0.0)
+            for c in range(3):
+                st[xb + 6 * (c * MT + m)] = d[c]
+        for a in range(6 * M + 4 * int(cfg[C0 + C_L])):
+            st[sp + a] = 0.0 if a < 6 * M or (a - 6 * M) % 4 else -1.0
+        for a in range(7):
+            st[KB + K_EW + a] = 0.0
         st[KB + K_UPD] = 1.0
         return
     dt = max(j - st[KB + K_J], 0.0) * st[KB + K_T]
-    qd, qo = cfg[C0 + C_QD], cfg[C0 + C_QO]
-    F = wb + 3 * M  # workspace: F (4x4) then A = F P (4x4), row-major in st
-    A = F + 16
-    for i in range(M):
-        w = cfg[C0 + C_OMEGA + i]
-        co, si = math.cos(w * dt), math.sin(w * dt)
-        for a in range(16):
-            st[F + a] = 0.0
-        st[F + 0] = 1.0
-        st[F + 1] = dt
-        st[F + 5] = 1.0
-        st[F + 10] = co
-        st[F + 11] = si
-        st[F + 14] = -si
-        st[F + 15] = co
-        o = pb + 16 * i
-        # A = F P
-        for r in range(4):
-            for cc in range(4):
-                acc = 0.0
-                for m in range(4):
-                    acc += st[F + 4 * r + m] * st[o + 4 * m + cc]
-                st[A + 4 * r + cc] = acc
-        # P = A F^T + Q
-        for r in range(4):
-            for cc in range(4):
-                acc = 0.0
-                for m in range(4):
-                    acc += st[A + 4 * r + m] * st[F + 4 * cc + m]
-                st[o + 4 * r + cc] = acc
-        st[o + 0] += qd * dt * dt * dt / 3.0
-        st[o + 1] += qd * dt * dt / 2.0
-        st[o + 4] += qd * dt * dt / 2.0
-        st[o + 5] += qd * dt
-        st[o + 10] += qo * dt
-        st[o + 15] += qo * dt
-        # H = [1, 0, 1, 0]: PH = P H^T, S = H P H^T + R, gain K = PH / S
-        ph0 = st[o + 0] + st[o + 2]
-        ph1 = st[o + 4] + st[o + 6]
-        ph2 = st[o + 8] + st[o + 10]
-        ph3 = st[o + 12] + st[o + 14]
-        S = ph0 + ph2 + R
-        k0, k1, k2, k3 = ph0 / S, ph1 / S, ph2 / S, ph3 / S
-        # P = P - K (H P) (H P = PH^T, P symmetric)
-        for r in range(4):
-            kr = k0 if r == 0 else (k1 if r == 1 else (k2 if r == 2 else k3))
-            st[o + 4 * r + 0] -= kr * ph0
-            st[o + 4 * r + 1] -= kr * ph1
-            st[o + 4 * r + 2] -= kr * ph2
-            st[o + 4 * r + 3] -= kr * ph3
-        lS = math.log(S)
+    _realised(st, cfg, j, d, dt)
+    for m in range(MT):
+        o = pb + MSZ * m
+        if st[o + MACT] == 0.0:
+            continue
+        n, wa, wb2 = _omegas(st, cfg, m)
+        if st[o + MSTEADY] == 0.0 or dt != st[o + MDT]:
+            _full_update(st, cfg, o, n, dt, wa, wb2, sc)
+        ca, sa, cb, sb = st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3]
+        S, lS = st[o + MS], st[o + MLS]
         for c in range(3):
-            ox = xb + 4 * (c * M + i)
+            ox = xb + 6 * (c * MT + m)
             p = st[ox] + dt * st[ox + 1]
-            v = st[ox + 1]
-            x = co * st[ox + 2] + si * st[ox + 3]
-            y = -si * st[ox + 2] + co * st[ox + 3]
+            x = ca * st[ox + 2] + sa * st[ox + 3]
+            y = -sa * st[ox + 2] + ca * st[ox + 3]
             res = d[c] - (p + x)
-            st[ox] = p + k0 * res
-            st[ox + 1] = v + k1 * res
-            st[ox + 2] = x + k2 * res
-            st[ox + 3] = y + k3 * res
-            st[wb + c * M + i] += -0.5 * (lS + res * res / S)
+            st[ox] = p
+            st[ox + 2] = x
+            st[ox + 3] = y
+            if n == 6:
+                x2 = cb * st[ox + 4] + sb * st[ox + 5]
+                y2 = -sb * st[ox + 4] + cb * st[ox + 5]
+                res -= x2
+                st[ox + 4] = x2
+                st[ox + 5] = y2
+            for r in range(n):
+                st[ox + r] += st[o + MK + r] * res
+            st[wb + c * MT + m] += -0.5 * (lS + res * res / S)
     for c in range(3):
-        best = st[wb + c * M]
-        for i in range(1, M):
-            best = max(best, st[wb + c * M + i])
-        for i in range(M):
-            st[wb + c * M + i] = max(st[wb + c * M + i] - best, LOGW_FLOOR)
+        best = -1e300
+        for m in range(MT):
+            if st[pb + MSZ * m + MACT] != 0.0:
+                best = max(best, st[wb + c * MT + m])
+        for m in range(MT):
+            st[wb + c * MT + m] = max(st[wb + c * MT + m] - best, LOGW_FLOOR)
     st[KB + K_J] = j
     st[KB + K_UPD] += 1.0
-    return
+    if cfg[C0 + C_SPEC] > 0.0 and dt > 0.0:
+        _spectrum(st, cfg, d, dt)
+
+
+@njit(cache=True, nogil=True)
+def _model_moments(st, cfg, m, tau, c):  # pragma: no cover - compiled
+    """Model m's predicted mean (m) and variance (m^2) of axis c, tau s after its last measurement."""
+    M = int(cfg[C0 + C_M])
+    pb, xb, wb_, sp, sc = _layout(cfg)
+    o = pb + MSZ * m
+    ox = xb + 6 * (c * (M + NP) + m)
+    n, wa, wb = _omegas(st, cfg, m)
+    h0, h1, h2, h3, h4, h5 = 1.0, tau, math.cos(wa * tau), math.sin(wa * tau), 0.0, 0.0
+    if n == 6:
+        h4, h5 = math.cos(wb * tau), math.sin(wb * tau)
+    h = (h0, h1, h2, h3, h4, h5)
+    mu = 0.0
+    s = 0.0
+    for r in range(n):
+        mu += h[r] * st[ox + r]
+        acc = 0.0
+        for cc in range(n):
+            acc += st[o + 6 * r + cc] * h[cc]
+        s += h[r] * acc
+    s += cfg[C0 + C_QD] * tau * tau * tau / 3.0 + cfg[C0 + C_QO] * tau * (n - 2) / 2
+    return mu, s
 
 
 @njit(cache=True, nogil=True)
 def mixture_at(st, cfg, tau, c):  # pragma: no cover - compiled
-    """Mixture mean (m) and variance (m^2) of axis ``c``, ``tau`` seconds after the last measurement's acquisition (every model)."""
+    """Mixture mean (m) and variance (m^2) of axis ``c``, ``tau`` seconds after the last measurement's acquisition (every model in the set)."""
     M = int(cfg[C0 + C_M])
-    pb = KB + K_HEAD
-    xb = pb + 16 * M
-    wb = xb + 12 * M
-    qd, qo = cfg[C0 + C_QD], cfg[C0 + C_QO]
+    M2 = M + NP
+    pb, xb, wb, sp, sc = _layout(cfg)
     wsum = 0.0
-    for i in range(M):
-        wsum += math.exp(st[wb + c * M + i])
+    for m in range(M2):
+        if st[pb + MSZ * m + MACT] != 0.0:
+            wsum += math.exp(st[wb + c * M2 + m])
     mean = 0.0
     second = 0.0
-    for i in range(M):
-        w = math.exp(st[wb + c * M + i]) / wsum
-        om = cfg[C0 + C_OMEGA + i]
-        co, si = math.cos(om * tau), math.sin(om * tau)
-        ox = xb + 4 * (c * M + i)
-        mu = st[ox] + tau * st[ox + 1] + co * st[ox + 2] + si * st[ox + 3]
-        h0, h1, h2, h3 = 1.0, tau, co, si  # H F(tau)
-        o = pb + 16 * i
-        s = 0.0
-        for r in range(4):
-            hr = h0 if r == 0 else (h1 if r == 1 else (h2 if r == 2 else h3))
-            s += hr * (h0 * st[o + 4 * r] + h1 * st[o + 4 * r + 1] + h2 * st[o + 4 * r + 2] + h3 * st[o + 4 * r + 3])
-        s += qd * tau * tau * tau / 3.0 + qo * tau
+    wskip = cfg[C0 + C_WSKIP]
+    for m in range(M2):
+        if st[pb + MSZ * m + MACT] == 0.0:
+            continue
+        w = math.exp(st[wb + c * M2 + m]) / wsum
+        if w < wskip:
+            continue
+        mu, s = _model_moments(st, cfg, m, tau, c)
         mean += w * mu
         second += w * (s + mu * mu)
     return mean, max(second - mean * mean, 0.0)
@@ -241,46 +253,75 @@ def mixture_at(st, cfg, tau, c):  # pragma: no cover - compiled
 def bank_fill(st, cfg, base):  # pragma: no cover - compiled
     """The trajectory: the shrunk mixture mean (m) at samples ``base`` .. ``base + L - 1``, (L, 3) row-major."""
     M, L = int(cfg[C0 + C_M]), int(cfg[C0 + C_L])
-    pb = KB + K_HEAD
-    xb = pb + 16 * M
-    wb = xb + 12 * M
-    tb = wb + 3 * M + SCRATCH
+    M2 = M + NP
+    pb, xb, wb, sp, sc = _layout(cfg)
+    tb = int(st[KB + K_TB])
+    nq_max = M + 2 * NP
+    qa, qb, qc, qs = sc + 96, sc + 96 + nq_max, sc + 96 + 2 * nq_max, sc + 96 + 3 * nq_max  # oscillators: a, b, cos, sin
     T = st[KB + K_T]
     tau0 = (base - st[KB + K_J]) * T
-    skip = cfg[C0 + C_SKIP]
+    skip, wskip = cfg[C0 + C_SKIP], cfg[C0 + C_WSKIP]
     for c in range(3):
         wsum = 0.0
-        for i in range(M):
-            wsum += math.exp(st[wb + c * M + i])
+        for m in range(M2):
+            if st[pb + MSZ * m + MACT] != 0.0:
+                wsum += math.exp(st[wb + c * M2 + m])
         pbar = 0.0
         vbar = 0.0
-        for m in range(L):
-            st[tb + 3 * m + c] = 0.0
-        for i in range(M):
-            w = math.exp(st[wb + c * M + i]) / wsum
-            ox = xb + 4 * (c * M + i)
+        nq = 0
+        for m in range(M2):
+            o = pb + MSZ * m
+            if st[o + MACT] == 0.0:
+                continue
+            w = math.exp(st[wb + c * M2 + m]) / wsum
+            ox = xb + 6 * (c * M2 + m)
             pbar += w * st[ox]
             vbar += w * st[ox + 1]
-            if w < skip:
+            if w < wskip:
                 continue
-            om = cfg[C0 + C_OMEGA + i]
-            co, si = math.cos(om * tau0), math.sin(om * tau0)
-            a = w * (co * st[ox + 2] + si * st[ox + 3])
-            b = w * (-si * st[ox + 2] + co * st[ox + 3])
-            c1, s1 = math.cos(om * T), math.sin(om * T)
-            for m in range(L):
-                st[tb + 3 * m + c] += a
-                a, b = c1 * a + s1 * b, -s1 * a + c1 * b
-        for m in range(L):
-            st[tb + 3 * m + c] += pbar + vbar * (tau0 + m * T)
+            n, wa, wbb = _omegas(st, cfg, m)
+            for k in range(n // 2 - 1):
+                x, y = st[ox + 2 + 2 * k], st[ox + 3 + 2 * k]
+                if w * math.sqrt(x * x + y * y) < skip:
+                    continue
+                om = wa if k == 0 else wbb
+                co, si = (1.0, 0.0) if tau0 == 0.0 else (math.cos(om * tau0), math.sin(om * tau0))
+                st[qa + nq] = w * (co * x + si * y)
+                st[qb + nq] = w * (-si * x + co * y)
+                st[qc + nq] = st[o + MCT + 2 * k]
+                st[qs + nq] = st[o + MCT + 2 * k + 1]
+                nq += 1
+        for i in range(L):
+            acc = pbar + vbar * (tau0 + i * T)
+            for q in range(nq):
+                a, b = st[qa + q], st[qb + q]
+                acc += a
+                st[qa + q] = st[qc + q] * a + st[qs + q] * b
+                st[qb + q] = -st[qs + q] * a + st[qc + q] * b
+            st[tb + 3 * i + c] = acc
+        va = mixture_at(st, cfg, tau0, c)[1]
+        vb = mixture_at(st, cfg, tau0 + (L - 1) * T, c)[1]
+        # the forecast for the sample lead ahead, kept to be compared with its measurement (see _realised)
+        lead = int(cfg[C0 + C_LEAD])
+        ro = sp + 6 * M + 4 * ((int(base) + lead) % L)
+        st[ro] = base + lead
+        st[ro + 1 + c] = st[tb + 3 * lead + c]
         if cfg[C0 + C_SHRINK] != 0.0:
-            va = mixture_at(st, cfg, tau0, c)[1]
-            vb = mixture_at(st, cfg, tau0 + (L - 1) * T, c)[1]
-            for m in range(L):
-                var = va + (vb - va) * m / (L - 1)
-                mu = st[tb + 3 * m + c]
+            for i in range(L):
+                var = va + (vb - va) * i / (L - 1)
+                mu = st[tb + 3 * i + c]
                 den = mu * mu + var
-                st[tb + 3 * m + c] = mu * mu * mu / den if den > 0.0 else 0.0
+                st[tb + 3 * i + c] = mu * mu * mu / den if den > 0.0 else 0.0
+        # the bank's forecast and the plan's (0) weighted by the inverse squares of their realised mean square errors
+        wbk, wp = 1.0, 0.0
+        if cfg[C0 + C_ETC] > 0.0 and st[KB + K_EW] >= ERROR_MIN:
+            R, ew = cfg[C0 + C_R], st[KB + K_EW]  # each less the laser's noise, which both see
+            wbk = max(st[KB + K_E + c] / ew - R, 0.01 * R) ** -2.0
+            # the plan's weight ramps in between ERROR_MIN and 3 ERROR_MIN measurements: a few errors say little
+            wp = max(st[KB + K_E + 3 + c] / ew - R, 0.01 * R) ** -2.0 * min((ew - ERROR_MIN) / (2.0 * ERROR_MIN), 1.0)
+        wbk /= wbk + wp
+        for i in range(L):
+            st[tb + 3 * i + c] *= wbk
     st[KB + K_BASE] = base
 
 
@@ -289,11 +330,9 @@ def traj_at(st, h, out, o):  # pragma: no cover - compiled
     """out[o:o+3] = the trajectory ``h`` seconds (>= 0) after the current sample, linear between its samples, held at its ends."""
     T = st[KB + K_T]
     x = st[KB + K_NOW] - st[KB + K_BASE] + h / T
-    # where the trajectory starts and its length follow from the bank's size and the state's
-    tb = KB + K_HEAD + 31 * int(st[KB + K_M]) + SCRATCH
+    tb = int(st[KB + K_TB])
     L = (st.shape[0] - tb) // 3
-    n_upd = st[KB + K_UPD]
-    if n_upd == 0.0:
+    if st[KB + K_UPD] == 0.0:
         for c in range(3):
             out[o + c] = 0.0
         return
@@ -306,3 +345,6 @@ def traj_at(st, h, out, o):  # pragma: no cover - compiled
         fr = x - i0
     for c in range(3):
         out[o + c] = (1.0 - fr) * st[tb + 3 * i0 + c] + fr * st[tb + 3 * (i0 + 1) + c]
+
+# the kernels above call kalman_model's: a change there must recompile them
+drop_stale(bank_update, __file__, ["coordination/kalman_model.py"])

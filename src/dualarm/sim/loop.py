@@ -477,6 +477,6 @@ __all__ = [
 drop_stale(
     observe,
     __file__,
-    ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/sensor.py",
+    ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/kalman_model.py", "coordination/sensor.py",
      "coordination/supervisor.py", "robot/_command_check.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/servo.py", "control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "sim/_qdmc_fused.py", "sim/_laser_between.py", "sim/loop_data.py", "plant/_mj_kernel.py", "control/_qp_dynamic.py"],
 )

@@ -17,35 +17,43 @@ def rotating_G(k: int) -> np.ndarray:
     return B @ R
 
 
-@pytest.mark.parametrize("moves", [None, 5])
-def test_changing_move_matrix_dual_equals_daqp(moves):
-    """Closed loop, 300 samples, G changed before every step: the same moves as daqp to 1e-8, the G rows binding."""
-    a = servo_delay_model(N=200, coupling=0.02)
-    kw = dict(P=40, M=40, Q=1.0, R=0.01, du_max=0.01, u_min=-1.2, u_max=1.2,
-              move_matrix=rotating_G(0), move_matrix_limit=np.full(6, 0.02), move_matrix_moves=moves)
+def dual_and_daqp_closed_loop(a, kw, samples: int = 300):
+    """Both solvers on the same closed loop, G changed before every step; yields (G, dual, daqp) after each step.
+
+    The plant takes the dual solver's moves, so the two see the same measurements every sample.
+    """
     ctrls = {s: QDMC(a, solver=s, **kw) for s in ("dual", "daqp")}
     assert ctrls["dual"].solver == "dual"
     plant = LinearPlant(a)
     for c in ctrls.values():
         c.reset(np.zeros(3), np.zeros(3))
     ref = bench_reference(kw["P"])
-    worst, binding, excess = 0.0, 0, 0.0
-    for k in range(300):
+    for k in range(samples):
         G = rotating_G(k)
         y = plant.output()
         for c in ctrls.values():
             c.update_move_matrix(G)
             c.step(y, ref(k))
-        d, q = ctrls["dual"], ctrls["daqp"]
+        yield G, ctrls["dual"], ctrls["daqp"]
+        plant.moves.append(ctrls["dual"].last_move.copy())
+
+
+@pytest.mark.parametrize("moves", [None, 5])
+def test_changing_move_matrix_dual_equals_daqp(moves):
+    """Closed loop, 300 samples, G changed before every step: the same moves as daqp to 1e-8, the G rows binding."""
+    a = servo_delay_model(N=200, coupling=0.02)
+    kw = dict(P=40, M=40, Q=1.0, R=0.01, du_max=0.01, u_min=-1.2, u_max=1.2,
+              move_matrix=rotating_G(0), move_matrix_limit=np.full(6, 0.02), move_matrix_moves=moves)
+    worst, binding, excess = 0.0, 0, 0.0
+    for G, d, q in dual_and_daqp_closed_loop(a, kw):
         worst = max(worst, float(np.abs(d.planned_moves - q.planned_moves).max()))
-        plant.moves.append(d.last_move.copy())
         if np.any(np.abs(G @ d.planned_moves[0]) > 0.02 - 1e-12):
             binding += 1
         excess = max(excess, float(np.abs(G @ d.planned_moves[: moves or kw["M"]].T).max() - 0.02))
     assert binding > 20  # the joint rows shape the start-up
     assert worst < 1e-8, worst
     assert excess < 1e-9, excess  # the primal tolerance (1e-10 on rows of unit H^-1 norm)
-    assert ctrls["dual"].fallbacks == 0 and ctrls["daqp"].fallbacks == 0
+    assert d.fallbacks == 0 and q.fallbacks == 0
 
 
 def test_move_matrix_moves_limits_only_the_first_moves():
@@ -71,24 +79,12 @@ def test_move_blocking_dual_equals_daqp_on_the_blocked_qp():
     a = servo_delay_model(N=200, coupling=0.02)
     kw = {"P": 40, "M": 40, "Q": 1.0, "R": 0.01, "du_max": 0.01, "u_min": -0.3, "u_max": 0.3, "move_matrix": rotating_G(0),
           "move_matrix_limit": np.full(6, 0.02), "move_blocks": BLOCKS}
-    ctrls = {s: QDMC(a, solver=s, **kw) for s in ("dual", "daqp")}
-    plant = LinearPlant(a)
-    for c in ctrls.values():
-        c.reset(np.zeros(3), np.zeros(3))
-    ref = bench_reference(kw["P"])
     starts = np.r_[0, np.cumsum(BLOCKS)[:-1]]
     worst, binding, box_binding, excess = 0.0, 0, 0, 0.0
-    for k in range(300):
-        G = rotating_G(k)
-        y = plant.output()
-        for c in ctrls.values():
-            c.update_move_matrix(G)
-            c.step(y, ref(k))
-        d, q = ctrls["dual"], ctrls["daqp"]
+    for G, d, q in dual_and_daqp_closed_loop(a, kw):
         plan = d.planned_moves
         worst = max(worst, float(np.abs(plan - q.planned_moves).max()))
         np.testing.assert_array_equal(plan, np.repeat(plan[starts], BLOCKS, axis=0))
-        plant.moves.append(d.last_move.copy())
         binding += bool(np.any(np.abs(G @ plan[0]) > 0.02 - 1e-12))
         u_plan = d.u - plan[0] + np.cumsum(plan, axis=0)  # u(k-1) + du(k) + ... + du(k+i)
         box_binding += bool(np.any(np.abs(u_plan) > 0.3 - 1e-9))
@@ -97,7 +93,7 @@ def test_move_blocking_dual_equals_daqp_on_the_blocked_qp():
     assert binding > 20 and box_binding > 20  # the joint rows and the box shape the run
     assert worst < 1e-8, worst
     assert excess < 1e-9, excess
-    assert ctrls["dual"].fallbacks == 0 and ctrls["daqp"].fallbacks == 0
+    assert d.fallbacks == 0 and q.fallbacks == 0
 
 
 def test_move_blocking_unconstrained_is_the_least_squares_plan():

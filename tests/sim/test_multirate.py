@@ -93,6 +93,15 @@ def test_laser_grid_is_the_plants():
     assert laser_grid(400.0, 0.004, 4, 1) == (2, True)  # 2.5 plant periods: Python's round, the half to the even neighbour (README)
 
 
+def test_frames_every_is_the_control_grids_rounding():
+    from dualarm.coordination.sensor import LaserSensor, SensorConfig, frames_every
+
+    assert frames_every(100.0, 0.004) == 2  # 2.5 control periods: the half to the even neighbour (8 ms, 125 Hz)
+    assert frames_every(125.0, 0.004) == 2 and frames_every(50.0, 0.002) == 10
+    assert frames_every(3000.0, 0.001) == 1  # a laser faster than the controller: every sample, never 0
+    assert LaserSensor(SensorConfig(rate_hz=300.0), 0.001, seed=0).every == frames_every(300.0, 0.001) == 3
+
+
 def test_a_frame_between_samples_sees_the_master_at_its_own_instant():
     """Ideal laser, no latency, the hold estimator (the deviation is the last frame's): at the sample after a frame acquired
     half-way between two samples, the estimate is the master's actual end minus its plan at that instant, the master's joints

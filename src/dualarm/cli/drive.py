@@ -86,9 +86,10 @@ def check_robot_address(url: str, which: str) -> str:
 
 def _laser_between_samples(sc) -> bool:
     """True when the scenario's laser acquires between two controller samples (on the plant's finer grid)."""
+    from dualarm.coordination.sensor import frames_every
     from dualarm.sim._laser_between import laser_grid
 
-    every = max(1, round(1.0 / (sc.sensor.rate_hz * sc.timing.period_s)))  # LaserSensor.every
+    every = frames_every(sc.sensor.rate_hz, sc.timing.period_s)
     return laser_grid(sc.sensor.rate_hz, sc.timing.period_s, sc.plant_periods, every)[1]
 
 

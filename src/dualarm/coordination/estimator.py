@@ -45,7 +45,7 @@ from numba import njit
 from dualarm._jitcache import drop_stale
 from dualarm.coordination import kalman as kb
 from dualarm.coordination.frames import mul3_into
-from dualarm.coordination.sensor import Measurement
+from dualarm.coordination.sensor import Measurement, frames_every
 
 #: the state array (float64): deviation (m), its rate (m/s) and acceleration
 #: (m/s^2) now; the tracker's deviation, rate, acceleration at its last
@@ -255,7 +255,7 @@ class MasterEndEstimator:
     def from_spec(cls, sensor, period_s: float, horizon_samples: int) -> "MasterEndEstimator":
         """The estimator a scenario's ``[sensor]`` (:class:`~dualarm.task.scenario.SensorSpec`) asks for."""
         kind = sensor.estimator
-        every = max(1, int(round(1.0 / (sensor.rate_hz * period_s))))
+        every = frames_every(sensor.rate_hz, period_s)
         return cls(sensor.compensate_latency, sensor.deviation_filter_hz if kind == "polynomial" else None, period_s,
                    sensor.deviation_filter_order, kind=kind, noise_std_m=sensor.noise_std_mm * 1e-3,
                    horizon_samples=horizon_samples, measure_every=every, drift_psd=sensor.kalman_drift_psd_mm2_s3 * 1e-6,

@@ -44,6 +44,12 @@ MODE_NONE, MODE_BLACKOUT, MODE_FREEZE = 0, 1, 2
 LAST_SIZE = 13
 
 
+def frames_every(rate_hz: float, period_s: float) -> int:
+    """The laser's frame period in control periods: ``1 / (rate_hz * period_s)`` rounded (Python's ``round``: an
+    exact half to the even neighbour), at least 1.  ``rate_hz`` in Hz, ``period_s`` in s."""
+    return max(1, round(1.0 / (rate_hz * period_s)))
+
+
 @njit(cache=True, nogil=True)
 def sensor_draws(rng, n, noise_std_m, rot_std_rad, p_drop, noise, rot, drop):  # pragma: no cover - compiled
     """The random numbers of ``n`` acquisitions from ``rng`` (a ``numpy.random.Generator``, advanced in place).
@@ -195,7 +201,7 @@ class LaserSensor:
             raise ConfigError(f"must be > 0, got {config.max_range_m}", "sensor.max_range_m")
         self.config = config
         self.period_s = period_s
-        self.every = max(1, int(round(1.0 / (config.rate_hz * period_s))))
+        self.every = frames_every(config.rate_hz, period_s)
         self.latency_samples = int(round(config.latency_s / period_s))
         self.mount = np.asarray(config.mount, dtype=float)
         self.seed = seed
@@ -353,7 +359,8 @@ class LaserSensor:
         return newest
 
 
-__all__ = ["LaserSensor", "MODE_BLACKOUT", "MODE_FREEZE", "MODE_NONE", "Measurement", "SensorConfig", "laser_frame", "sensor_draws"]
+__all__ = ["LaserSensor", "MODE_BLACKOUT", "MODE_FREEZE", "MODE_NONE", "Measurement", "SensorConfig", "frames_every", "laser_frame",
+           "sensor_draws"]
 
 # the kernels above call frames' kernels: a change there must recompile them
 drop_stale(laser_frame, __file__, ["coordination/frames.py"])

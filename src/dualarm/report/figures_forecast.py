@@ -22,6 +22,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from dualarm.coordination.estimator import MasterEndEstimator, estimator_step
+from dualarm.coordination.sensor import frames_every
 from dualarm.report.plotting import _new_figure, _save
 
 FILE = "fig13_forecast.png"
@@ -53,7 +54,7 @@ def forecast_replay(result, name: str | None = None, at_samples=()) -> dict:
     est = MasterEndEstimator.from_spec(sc.sensor, T, P)
     truth = np.asarray(run.master_actual, dtype=float) - np.asarray(run.master_planned, dtype=float)
     lat = round(sc.sensor.latency_ms * 1e-3 / T)
-    every = max(1, round(1.0 / (sc.sensor.rate_hz * T)))
+    every = frames_every(sc.sensor.rate_hz, T)
     noise = sc.sensor.noise_std_mm * 1e-3
     rng = np.random.default_rng(sc.seed)
     z3, I3, I4 = np.zeros(3), np.eye(3), np.eye(4)

@@ -121,22 +121,32 @@ def joint_limit_entries(repeats: int = REPEATS, check_daqp: bool = True) -> dict
     return out
 
 
-def presets_end_to_end(repeats: int = 3) -> dict:
-    """paper-limited and paper-orientation: simulate() end to end and each controller's fused loop, as real-time factors."""
+def presets_end_to_end(repeats: int = 5) -> dict:
+    """paper-limited and paper-orientation: simulate() end to end as real-time factors, its controllers in threads and one after another.
+
+    ``simulate(sc)`` with its default ``workers`` (the fused runs in threads, one a CPU) and
+    ``simulate(sc, workers=1)`` (one after another), interleaved; each with its wall time (what the
+    real-time factor is of) and its CPU time (of every thread of the process: what the runs cost).
+    """
     from dualarm import load_scenario, simulate
+    from dualarm.sim.runs import default_workers
 
     out = {}
     for preset in ("paper-limited", "paper-orientation"):
         sc = load_scenario(preset)
         sim_s = sc.samples * sc.timing.period_s
         simulate(sc)  # kernels, the PID tuning
-        walls, cpus = [], []
+        simulate(sc, workers=1)
+        times: dict = {None: ([], []), 1: ([], [])}
         for _ in range(repeats):
-            t0, c0 = time.perf_counter(), time.process_time()
-            res = simulate(sc, engine="fused")
-            walls.append(time.perf_counter() - t0)
-            cpus.append(time.process_time() - c0)
-        wall = float(np.median(walls))
+            for w in (None, 1):
+                t0, c0 = time.perf_counter(), time.process_time()
+                r = simulate(sc, engine="fused", workers=w)
+                times[w][0].append(time.perf_counter() - t0)
+                times[w][1].append(time.process_time() - c0)
+                if w is None:
+                    res = r
+        wall, wall1 = float(np.median(times[None][0])), float(np.median(times[1][0]))
         ctrl = {}
         for name, c in res.metrics["controllers"].items():
             lim = c.get("limits", {})
@@ -145,8 +155,10 @@ def presets_end_to_end(repeats: int = 3) -> dict:
                           "over_period_fraction": c["step_time_us"]["over_period_fraction"],
                           "qp_iterations": lim.get("qp_iterations"),
                           "speed_violations": lim.get("speed_violations"), "joint_speed_violations": lim.get("joint_speed_violations")}
-        out[preset] = {"controllers": list(res.runs), "simulate_wall_s": wall, "simulate_realtime": sim_s / wall,
-                       "simulate_cpu_s": float(np.median(cpus)), "per_controller": ctrl}
+        out[preset] = {"controllers": list(res.runs), "repeats": repeats, "workers": default_workers(len(res.runs)),
+                       "simulate_wall_s": wall, "simulate_realtime": sim_s / wall, "simulate_cpu_s": float(np.median(times[None][1])),
+                       "simulate_serial_wall_s": wall1, "simulate_serial_realtime": sim_s / wall1,
+                       "simulate_serial_cpu_s": float(np.median(times[1][1])), "per_controller": ctrl}
     return out
 
 

@@ -59,6 +59,12 @@ def limits_lines(lim, presets) -> list[str]:
                         f"speed / joint-speed violations {c['speed_violations']} / {c['joint_speed_violations']})"
                         for n, c in p["per_controller"].items())
         cpu = f" (CPU {1e3 * p['simulate_cpu_s']:.0f} ms)" if "simulate_cpu_s" in p else ""
+        if "simulate_serial_wall_s" in p:  # the controllers' runs in threads (the default) and one after another
+            out.append(f"{preset}: simulate() end to end, fused ({' + '.join(p['controllers'])}), median of {p['repeats']} interleaved: "
+                       f"{p['workers']} threads {1e3 * p['simulate_wall_s']:.0f} ms wall (CPU of all threads {1e3 * p['simulate_cpu_s']:.0f} ms) = "
+                       f"{p['simulate_realtime']:.1f}x real time; one after another (workers=1) {1e3 * p['simulate_serial_wall_s']:.0f} ms wall "
+                       f"(CPU {1e3 * p['simulate_serial_cpu_s']:.0f} ms) = {p['simulate_serial_realtime']:.1f}x; {per}")
+            continue
         out.append(f"{preset}: simulate() end to end, fused ({' + '.join(p['controllers'])}): {1e3 * p['simulate_wall_s']:.0f} ms{cpu} = "
                    f"{p['simulate_realtime']:.1f}x real time; {per}")
     return out

@@ -195,12 +195,17 @@ def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
     return out
 
 
-def compute_metrics(result) -> dict:
-    """The metrics dict of a :class:`~dualarm.sim.result.SimResult` (what goes to metrics.json)."""
+def compute_metrics(result, controllers: dict | None = None) -> dict:
+    """The metrics dict of a :class:`~dualarm.sim.result.SimResult` (what goes to metrics.json).
+
+    ``controllers``: each run's :func:`run_metrics` if already computed (simulate() computes them beside
+    the runs), by controller name; None computes them here.
+    """
     sc = result.scenario
     unit = result.unit_m
     tr = result.transient_s if result.transient_s is not None else (sc.run.transient_s or 0.3)
-    controllers = {name: run_metrics(run, tr, unit, sc) for name, run in result.runs.items()}
+    if controllers is None:
+        controllers = {name: run_metrics(run, tr, unit, sc) for name, run in result.runs.items()}
     out = {
         "scenario": sc.name,
         "units": {

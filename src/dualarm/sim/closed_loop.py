@@ -44,11 +44,12 @@ from dualarm.sim._qdmc_fused import joint_move_matrix_into
 from dualarm.sim.cell import Cell, build_cell  # noqa: F401 - build_cell importable from here as before
 from dualarm.sim.cell_cache import CACHE, cell_for
 from dualarm.sim.controllers import (  # noqa: F401 - the controllers, importable from here as before
-    _ALIASES, ENGINES, _check_engine, _engine, _entries, _tuned, controller_outputs, fusable, joint_move_matrix, make_controller,
-    qdmc_limits,
+    _ALIASES, ENGINES, _check_engine, _engine, _entries, _tuned, controller_outputs, fusable, fusable_name, joint_move_matrix,
+    make_controller, qdmc_limits,
 )
 from dualarm.sim.faults import faulted_cell, laser_fault_arrays, plan_transient_rate, supervisor_events
 from dualarm.sim.result import ControllerRun, SimResult
+from dualarm.sim.runs import check_workers, run_all
 from dualarm.task.scenario import parse_controller
 
 SNAPSHOT_EVERY = 100
@@ -313,7 +314,7 @@ def failure_report(exc: UnreachableTarget, name: str, command: np.ndarray, cell:
     }
 
 
-def simulate(scenario, controllers: list | None = None, engine: str = "auto", runner=None) -> SimResult:
+def simulate(scenario, controllers: list | None = None, engine: str = "auto", runner=None, workers: int | None = None) -> SimResult:
     """Run the scenario: identify the slave's step response, then one closed loop per controller.
 
     ``controllers`` overrides ``scenario.run.controllers``: names (dmc,
@@ -323,15 +324,26 @@ def simulate(scenario, controllers: list | None = None, engine: str = "auto", ru
     ``name``, ``outputs`` and ``setup(step_response, period_s, horizon)``),
     each scored like the built-in ones.  ``engine`` picks the runner (see
     :func:`run_loop`; ``runner`` replaces the stepwise runner there).
+
+    ``workers``: how many closed loops run at the same time, in threads
+    (:mod:`dualarm.sim.runs`): None (default) as many as there are runs
+    that take the fused runner, at most the CPUs this process may use; 1
+    one after another.  Only built-in controllers on the fused runner run
+    in threads (the compiled loop releases the GIL); yours and stepwise runs
+    run in the calling thread.  The results are the same bit for bit
+    whatever ``workers`` is; with more than one, a run that raises does not
+    stop the runs already started, and the first error in the controllers'
+    order is raised when they end.
     Returns a :class:`SimResult` whose ``metrics`` is the dict written to
     metrics.json.
     """
+    workers = check_workers(workers)
     with single_thread_blas():
-        return _simulate(scenario, controllers, engine, runner)
+        return _simulate(scenario, controllers, engine, runner, workers)
 
 
-def _simulate(scenario, controllers, engine, runner=None) -> SimResult:
-    from dualarm.report.metrics import compute_metrics
+def _simulate(scenario, controllers, engine, runner=None, workers=None) -> SimResult:
+    from dualarm.report.metrics import compute_metrics, run_metrics
 
     entries = _entries(list(controllers) if controllers is not None else list(scenario.run.controllers), scenario)
     if _check_engine(engine) == "fused":  # before any work: what the fused loop cannot run
@@ -345,16 +357,26 @@ def _simulate(scenario, controllers, engine, runner=None) -> SimResult:
     models: dict[str, np.ndarray] = {}
     for o in sorted({outputs for _, _, outputs in entries}):
         models[o] = CACHE.model(cell, cached_models, o).copy()  # a copy: the result's own, the cache's stays as it was
-    runs = {}
+    tr = cell.transient_s if cell.transient_s is not None else (scenario.run.transient_s or 0.3)  # as compute_metrics
+    jobs, concurrent = [], []
+    objs = [id(obj) for _, obj, _ in entries if obj is not None]
     for nm, obj, outputs in entries:
         a = models[outputs]
-        if obj is None:
-            ctrl = make_controller(nm, cell, a)
-        else:
-            ctrl = obj
-            if callable(getattr(obj, "setup", None)):
-                obj.setup(a.copy(), cell.period_s, d.P)
-        runs[nm] = run_loop(cell, ctrl, nm, scenario.seed, outputs, engine=engine, runner=runner)
+        if obj is not None and callable(getattr(obj, "setup", None)):
+            obj.setup(a.copy(), cell.period_s, d.P)
+
+        def job(nm=nm, obj=obj, outputs=outputs, a=a):
+            ctrl = make_controller(nm, cell, a) if obj is None else obj
+            run = run_loop(cell, ctrl, nm, scenario.seed, outputs, engine=engine, runner=runner)
+            return run, run_metrics(run, tr, cell.unit_m, scenario)
+
+        jobs.append(job)
+        # in a thread: a built-in controller (its own object, built in the job) or one of our classes given once, on the fused runner
+        fused = runner is None and _check_engine(engine) != "stepwise" and (
+            fusable_name(nm) if obj is None else (fusable(obj) and objs.count(id(obj)) == 1))
+        concurrent.append(fused)
+    done = run_all(jobs, concurrent, workers)
+    runs = {nm: run for (nm, _, _), (run, _) in zip(entries, done)}
     result = SimResult(
         scenario=scenario,
         runs=runs,
@@ -366,7 +388,7 @@ def _simulate(scenario, controllers, engine, runner=None) -> SimResult:
         step_responses=models,
         transient_s=cell.transient_s,
     )
-    result.metrics = compute_metrics(result)
+    result.metrics = compute_metrics(result, {nm: m for (nm, _, _), (_, m) in zip(entries, done)})
     failures = [r.failure for r in runs.values() if r.failure is not None]
     if failures:
         # the results up to the failure travel with the error, so that they can be written and looked at

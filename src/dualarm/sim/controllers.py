@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 from collections import OrderedDict
 from functools import lru_cache
 
@@ -64,6 +65,7 @@ def make_controller(name: str, cell: Cell, a: np.ndarray):
 #: built DMC / QDMC controllers by everything they are made of, copied for each run (least recently used dropped beyond 8)
 _BUILT: OrderedDict = OrderedDict()
 _BUILT_SIZE = 8
+_BUILT_LOCK = threading.Lock()  # simulate() builds its controllers in threads (sim/runs.py)
 
 
 def _built(cls, a: np.ndarray, d, kw: dict):
@@ -77,15 +79,17 @@ def _built(cls, a: np.ndarray, d, kw: dict):
     """
     key = (cls.__name__, a.shape, a.tobytes(), d.P, d.M, repr(d.Q), repr(d.R), repr(d.h), repr(d.alpha),
            tuple((k, np.asarray(v).tobytes() if isinstance(v, np.ndarray) else v) for k, v in sorted(kw.items())))
-    tpl = _BUILT.get(key)
-    if tpl is None:
+    with _BUILT_LOCK:
+        tpl = _BUILT.get(key)
+        if tpl is not None:
+            _BUILT.move_to_end(key)
+    if tpl is None:  # built outside the lock: two threads building two controllers build them at the same time
         tpl = cls(a, d.P, d.M, Q=d.Q, R=d.R, h=d.h, alpha=d.alpha, **kw)
-        _BUILT[key] = tpl
-        while len(_BUILT) > _BUILT_SIZE:
-            _BUILT.popitem(last=False)
-    else:
-        _BUILT.move_to_end(key)
-    return copy.deepcopy(tpl)
+        with _BUILT_LOCK:
+            _BUILT[key] = tpl
+            while len(_BUILT) > _BUILT_SIZE:
+                _BUILT.popitem(last=False)
+    return copy.deepcopy(tpl)  # the template is only ever read (copied), never run
 
 
 @lru_cache(maxsize=32)
@@ -161,6 +165,15 @@ def fusable(controller) -> bool:
     return type(controller) is PID
 
 
+def fusable_name(name: str) -> bool:
+    """True if the built-in controller ``name`` (dmc, qdmc, pid, with or without ``:outputs``) is built fusable (:func:`fusable`)."""
+    from dualarm.control import _qp
+    from dualarm.control._kernels import HAVE_NUMBA
+
+    kind, _ = parse_controller(name)
+    return kind == "pid" or (kind == "qdmc" and _qp.HAVE_NUMBA) or (kind == "dmc" and HAVE_NUMBA)
+
+
 def _engine(engine: str, controller) -> str:
     use = _check_engine(engine)
     if use == "stepwise":
@@ -208,5 +221,5 @@ def _entries(items: list, scenario) -> list[tuple[str, object, str]]:
 
 
 __all__ = [
-    "ENGINES", "controller_outputs", "fusable", "joint_move_matrix", "make_controller", "qdmc_limits",
+    "ENGINES", "controller_outputs", "fusable", "fusable_name", "joint_move_matrix", "make_controller", "qdmc_limits",
 ]

@@ -102,7 +102,7 @@ from dualarm.coordination.kalman_model import (  # noqa: F401 - the bank's layou
     K_HEAD, K_J, K_J0, K_M, K_NOW, K_ON, K_SEED, K_T, K_TB, K_UPD, K_W1, K_W2, LOGW_FLOOR, MACT, MCS, MCT, MDT, MK,
     MLS, MP, MS, MSTEADY, MSZ, MW, NP, PEAK_RATIO, PEAK_SNR, R_FLOOR, SPECTRUM_TC, SPREAD, SS_TOL, WARMUP,
     WEIGHT_SKIP, _full_update, _layout, _omegas, _peak, _seed, _spectrum, _start_model, bank_settings, bank_state,
-    block_offsets, scratch_size,
+    block_offsets, cache_offset, scratch_size,
 )
 
 
@@ -128,6 +128,7 @@ def bank_update(st, cfg, j, d):  # pragma: no cover - compiled
     M = int(cfg[C0 + C_M])
     MT = M + NP
     pb, xb, wb, sp, sc = _layout(cfg)
+    st[cache_offset(cfg)] = 0.0  # the weights change
     if st[KB + K_HAS] == 0.0:
         st[KB + K_HAS] = 1.0
         st[KB + K_J] = j
@@ -201,52 +202,83 @@ def bank_update(st, cfg, j, d):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _model_moments(st, cfg, m, tau, c):  # pragma: no cover - compiled
-    """Model m's predicted mean (m) and variance (m^2) of axis c, tau s after its last measurement."""
+def _weights(st, cfg):  # pragma: no cover - compiled
+    """Every model's normalised weight per axis into the cache (see cache_offset; 0 out of the set), once per update."""
     M = int(cfg[C0 + C_M])
-    pb, xb, wb_, sp, sc = _layout(cfg)
-    o = pb + MSZ * m
-    ox = xb + 6 * (c * (M + NP) + m)
-    n, wa, wb = _omegas(st, cfg, m)
-    h0, h1, h2, h3, h4, h5 = 1.0, tau, math.cos(wa * tau), math.sin(wa * tau), 0.0, 0.0
-    if n == 6:
-        h4, h5 = math.cos(wb * tau), math.sin(wb * tau)
-    h = (h0, h1, h2, h3, h4, h5)
-    mu = 0.0
-    s = 0.0
-    for r in range(n):
-        mu += h[r] * st[ox + r]
-        acc = 0.0
-        for cc in range(n):
-            acc += st[o + 6 * r + cc] * h[cc]
-        s += h[r] * acc
-    s += cfg[C0 + C_QD] * tau * tau * tau / 3.0 + cfg[C0 + C_QO] * tau * (n - 2) / 2
-    return mu, s
+    M2 = M + NP
+    pb, xb, wb, sp, sc = _layout(cfg)
+    wv = cache_offset(cfg)
+    if st[wv] == 1.0:
+        return wv
+    for c in range(3):
+        wsum = 0.0
+        for m in range(M2):
+            e = math.exp(st[wb + c * M2 + m]) if st[pb + MSZ * m + MACT] != 0.0 else 0.0
+            st[wv + 1 + c * M2 + m] = e
+            wsum += e
+        for m in range(M2):
+            st[wv + 1 + c * M2 + m] /= wsum
+    st[wv] = 1.0
+    return wv
+
+
+@njit(cache=True, nogil=True)
+def mixture_all(st, cfg, tau):  # pragma: no cover - compiled
+    """Mixture mean (m) and variance (m^2) of the three axes, ``tau`` seconds after the last measurement's acquisition.
+
+    Written to the state at the returned offset: means (3), then variances
+    (3).  A model's predicted variance does not depend on the axis (one
+    covariance serves the three), so it is computed once; models whose
+    weight is below ``weight_skip`` on an axis are left out of that axis.
+    """
+    M = int(cfg[C0 + C_M])
+    M2 = M + NP
+    pb, xb, wb, sp, sc = _layout(cfg)
+    wv = _weights(st, cfg)
+    mo = wv + 1 + 3 * M2
+    for a in range(6):
+        st[mo + a] = 0.0
+    wskip = cfg[C0 + C_WSKIP]
+    qd, qo = cfg[C0 + C_QD], cfg[C0 + C_QO]
+    for m in range(M2):
+        o = pb + MSZ * m
+        if st[o + MACT] == 0.0:
+            continue
+        w0, w1, w2 = st[wv + 1 + m], st[wv + 1 + M2 + m], st[wv + 1 + 2 * M2 + m]
+        if w0 < wskip and w1 < wskip and w2 < wskip:
+            continue
+        n, wa, wbb = _omegas(st, cfg, m)
+        h0, h1, h2, h3, h4, h5 = 1.0, tau, math.cos(wa * tau), math.sin(wa * tau), 0.0, 0.0
+        if n == 6:
+            h4, h5 = math.cos(wbb * tau), math.sin(wbb * tau)
+        h = (h0, h1, h2, h3, h4, h5)
+        s = 0.0
+        for r in range(n):
+            acc = 0.0
+            for cc in range(n):
+                acc += st[o + 6 * r + cc] * h[cc]
+            s += h[r] * acc
+        s += qd * tau * tau * tau / 3.0 + qo * tau * (n - 2) / 2
+        for c in range(3):
+            w = st[wv + 1 + c * M2 + m]
+            if w < wskip:
+                continue
+            ox = xb + 6 * (c * M2 + m)
+            mu = 0.0
+            for r in range(n):
+                mu += h[r] * st[ox + r]
+            st[mo + c] += w * mu
+            st[mo + 3 + c] += w * (s + mu * mu)
+    for c in range(3):
+        st[mo + 3 + c] = max(st[mo + 3 + c] - st[mo + c] * st[mo + c], 0.0)
+    return mo
 
 
 @njit(cache=True, nogil=True)
 def mixture_at(st, cfg, tau, c):  # pragma: no cover - compiled
     """Mixture mean (m) and variance (m^2) of axis ``c``, ``tau`` seconds after the last measurement's acquisition (every model in the set)."""
-    M = int(cfg[C0 + C_M])
-    M2 = M + NP
-    pb, xb, wb, sp, sc = _layout(cfg)
-    wsum = 0.0
-    for m in range(M2):
-        if st[pb + MSZ * m + MACT] != 0.0:
-            wsum += math.exp(st[wb + c * M2 + m])
-    mean = 0.0
-    second = 0.0
-    wskip = cfg[C0 + C_WSKIP]
-    for m in range(M2):
-        if st[pb + MSZ * m + MACT] == 0.0:
-            continue
-        w = math.exp(st[wb + c * M2 + m]) / wsum
-        if w < wskip:
-            continue
-        mu, s = _model_moments(st, cfg, m, tau, c)
-        mean += w * mu
-        second += w * (s + mu * mu)
-    return mean, max(second - mean * mean, 0.0)
+    mo = mixture_all(st, cfg, tau)
+    return st[mo + c], st[mo + 3 + c]
 
 
 @njit(cache=True, nogil=True)
@@ -261,11 +293,13 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
     T = st[KB + K_T]
     tau0 = (base - st[KB + K_J]) * T
     skip, wskip = cfg[C0 + C_SKIP], cfg[C0 + C_WSKIP]
+    # the variances at the trajectory's two ends (of every axis, before its mean is written)
+    mo = mixture_all(st, cfg, tau0)
+    va3 = (st[mo + 3], st[mo + 4], st[mo + 5])
+    mo = mixture_all(st, cfg, tau0 + (L - 1) * T)
+    vb3 = (st[mo + 3], st[mo + 4], st[mo + 5])
+    wv = _weights(st, cfg) + 1
     for c in range(3):
-        wsum = 0.0
-        for m in range(M2):
-            if st[pb + MSZ * m + MACT] != 0.0:
-                wsum += math.exp(st[wb + c * M2 + m])
         pbar = 0.0
         vbar = 0.0
         nq = 0
@@ -273,7 +307,7 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
             o = pb + MSZ * m
             if st[o + MACT] == 0.0:
                 continue
-            w = math.exp(st[wb + c * M2 + m]) / wsum
+            w = st[wv + c * M2 + m]
             ox = xb + 6 * (c * M2 + m)
             pbar += w * st[ox]
             vbar += w * st[ox + 1]
@@ -299,8 +333,7 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
                 st[qa + q] = st[qc + q] * a + st[qs + q] * b
                 st[qb + q] = -st[qs + q] * a + st[qc + q] * b
             st[tb + 3 * i + c] = acc
-        va = mixture_at(st, cfg, tau0, c)[1]
-        vb = mixture_at(st, cfg, tau0 + (L - 1) * T, c)[1]
+        va, vb = va3[c], vb3[c]
         # the forecast for the sample lead ahead, kept to be compared with its measurement (see _realised)
         lead = int(cfg[C0 + C_LEAD])
         ro = sp + 6 * M + 4 * ((int(base) + lead) % L)

@@ -56,8 +56,9 @@ CHECK_S, WARMUP = 0.1, 3.0
 
 
 def scratch_size(M: int) -> int:
-    """Workspace floats: F's rows (12), F P (36), the previous covariance (36), P H' (6), then the oscillators ((M + 2 NP) x 4)."""
-    return 96 + 4 * (M + 2 * NP)
+    """Workspace floats: F's rows (12), F P (36), the previous covariance (36), P H' (6), the oscillators ((M + 2 NP) x 4),
+    then the weights' cache (:func:`cache_offset`: valid flag, 3 x (M + NP) weights, the mixture's 3 means and 3 variances)."""
+    return 96 + 4 * (M + 2 * NP) + 7 + 3 * (M + NP)
 
 
 def block_offsets(M: int, L: int) -> tuple[int, int, int, int, int, int]:
@@ -87,6 +88,13 @@ def _layout(cfg):  # pragma: no cover - compiled
     wb = xb + 18 * MT
     sp = wb + 3 * MT
     return pb, xb, wb, sp, sp + 6 * M + 4 * L
+
+
+@njit(cache=True, nogil=True, inline="always")
+def cache_offset(cfg):  # pragma: no cover - compiled
+    """Offset of the weights' cache in the workspace: 1 while the weights there are those of the last update (bank_update clears it)."""
+    M = int(cfg[C0 + C_M])
+    return _layout(cfg)[4] + 96 + 4 * (M + 2 * NP)
 
 
 def bank_settings(freqs_hz, noise_std_m: float, q_drift: float, q_osc: float, horizon: int, every: int,

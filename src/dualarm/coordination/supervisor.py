@@ -193,11 +193,11 @@ def screen_frame(sup, cfg, est, est_cfg, k, j_acq, pos, Ts, p_plan, tr, v3, b3):
         tau = (j_acq - est[kb.KB + kb.K_J]) * T
         R = est_cfg[kb.C0 + kb.C_R]
         age_s = max(tau, T)
+        mo = kb.mixture_all(est, est_cfg, tau)  # means (3), variances (3)
         for c in range(3):
-            mean, var = kb.mixture_at(est, est_cfg, tau, c)
             g = tr[c] * age_s
-            v3[c] = mean
-            b3[c] = cfg[C_SIGMA] * math.sqrt(var + R + g * g)
+            v3[c] = est[mo + c]
+            b3[c] = cfg[C_SIGMA] * math.sqrt(est[mo + 3 + c] + R + g * g)
     else:
         deviation_at_into(est, (j_acq - (k - 1)) * T, v3, 0)
         age_s = (est[AGE] + 1.0) * T

@@ -286,3 +286,21 @@ def test_run_engines_agree_and_a_bad_pair_is_one_line(tmp_path, capsys):
         q[engine] = without_timing(json.loads((out / "metrics.json").read_text(encoding="utf-8")))["controllers"]["qdmc"]
     capsys.readouterr()
     assert q["python"]["axes"] == q["compiled"]["axes"]  # the two runners are bit-identical
+
+
+def test_run_workers_give_the_same_metrics_and_a_bad_count_is_one_line(tmp_path, capsys):
+    """--workers 1 (one run after another) and the default (threads) write the same metrics; --workers 0 is refused, exit 2."""
+    from dualarm.report.metrics import without_timing
+
+    p = _write_scenario(tmp_path, "wk", "[timing]\nsamples = 300\n[run]\ntransient_s = 0.1")
+    got = {}
+    for extra in ([], ["--workers", "1"], ["--workers", "3"]):
+        out = tmp_path / f"w{''.join(extra[1:]) or 'default'}"
+        assert main(["run", str(p), "--out", str(out), *extra, "--no-figures", "--quiet"]) == 0
+        got[tuple(extra)] = without_timing(json.loads((out / "metrics.json").read_text(encoding="utf-8")))
+    capsys.readouterr()
+    assert got[()] == got[("--workers", "1")] == got[("--workers", "3")]
+    assert main(["run", str(p), "--out", str(tmp_path / "bad"), "--workers", "0", "--no-figures", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "workers" in err[0] and "Traceback" not in err[0], err
+    assert not (tmp_path / "bad").exists()

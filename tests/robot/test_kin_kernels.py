@@ -340,3 +340,23 @@ def test_kernels_compose_inside_njit_code():
         except UnreachableTarget:
             assert not oks[i] and i == 30
         assert np.array_equal(poses[i], arm.fk(q)) and np.array_equal(jacobians[i], arm.jacobian(q))
+
+
+def test_kin_table_is_built_once_per_ets_and_each_call_gets_copies():
+    from dualarm.robot import _kin_tables as kt
+
+    arm = _arm("UR5")
+    for exact in (False, True):
+        first = kk.kin_table(arm, exact=exact)
+        fresh = kt._build_table(arm._ets, arm.name, exact)
+        again = kk.kin_table(arm, exact=exact)
+        for a, b, c in zip(first, fresh, again):
+            np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(c, b)
+            assert a.dtype == b.dtype and a.flags.c_contiguous and c is not a
+        first[0][:] = 0.0  # a caller's copy: the next call does not see it
+        np.testing.assert_array_equal(kk.kin_table(arm, exact=exact)[0], fresh[0])
+    # another chain (another ETS object) gets its own tables
+    flip = kk.kin_table(_flip_arm())
+    assert flip[1].tolist() == [0 + 8, 1, 4 + 8, 2 + 8, 3 + 8, 2]
+    assert kk.kin_table(arm)[1].tolist() != flip[1].tolist()

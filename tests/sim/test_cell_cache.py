@@ -51,3 +51,31 @@ def test_uncached_builds_every_time():
         simulate(sc, ["dmc"])
         simulate(sc, ["dmc"])
         assert CACHE.builds == b + 2
+
+
+def test_the_masters_feedforward_is_computed_once_per_plan_and_each_call_gets_a_copy():
+    import dataclasses
+
+    from dualarm.sim.cell import _feedforward
+
+    sc = load_scenario("paper").with_overrides(SHORT)
+    cell, _ = cell_for(sc)
+    s = sc.servo
+    fresh = _feedforward(cell.q_master_plan, s.natural_frequency_hz, s.damping, cell.period_s)
+    first = cell.master_feedforward()
+    np.testing.assert_array_equal(first, fresh)
+    # by the textbook: q + 2 zeta / wn q' + q'' / wn^2 by central differences, aimed at the next sample
+    wn = 2 * np.pi * s.natural_frequency_hz
+    q, T = cell.q_master_plan, cell.period_s
+    k = 57
+    qd = (q[k + 2] - q[k]) / (2 * T)
+    qdd = ((q[k + 3] - q[k + 1]) / (2 * T) - (q[k + 1] - q[k - 1]) / (2 * T)) / (2 * T)
+    np.testing.assert_allclose(first[k], q[k + 1] + 2 * s.damping / wn * qd + qdd / wn**2, rtol=0, atol=1e-9)
+    first[:] = 0.0  # the caller's copy
+    np.testing.assert_array_equal(cell.master_feedforward(), fresh)
+    # another servo, or another plan: their own
+    slow = sc.with_overrides({"servo.natural_frequency_hz": 5.0})
+    other = dataclasses.replace(cell, scenario=slow)
+    np.testing.assert_array_equal(other.master_feedforward(), _feedforward(q, 5.0, s.damping, T))
+    shifted = dataclasses.replace(cell, q_master_plan=q + 0.01)
+    np.testing.assert_array_equal(shifted.master_feedforward(), _feedforward(q + 0.01, s.natural_frequency_hz, s.damping, T))

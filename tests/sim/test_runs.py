@@ -143,3 +143,19 @@ def test_the_default_is_one_thread_a_fused_run_at_most_the_cpus(monkeypatch):
     where = dict(names)
     assert where[1] == threading.main_thread().name
     assert all(where[i].startswith("dualarm-run") for i in (0, 2, 3))
+
+
+def test_qp_iteration_stats_equal_numpys_histogram_median_and_percentile():
+    from dualarm.sim.closed_loop import qp_iteration_stats
+
+    edges = [0, 1, 2, 5, 10, 20, 50, 100, 200, 500, 10**9]
+    rng = np.random.default_rng(3)
+    cases = [np.array([7]), np.array([0, 1, 2, 4, 5, 9, 10, 499, 500, 501, 10**6]), rng.integers(0, 700, 2001), rng.integers(0, 3, 10)]
+    for it in cases:
+        got = qp_iteration_stats(it)
+        hist, _ = np.histogram(it, bins=edges)
+        assert list(got["histogram"].values()) == hist.tolist() and sum(hist) == it.size
+        assert list(got["histogram"])[:3] == ["0-0", "1-1", "2-4"] and list(got["histogram"])[-1] == ">=500"
+        assert got["median"] == float(np.median(it)) and got["p99"] == float(np.percentile(it, 99))
+        assert got["max"] == int(it.max()) and got["max_after_first"] == int((it[1:] if it.size > 1 else it).max())
+    assert qp_iteration_stats(np.zeros(0, dtype=np.int64)) == {}

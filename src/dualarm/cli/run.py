@@ -80,6 +80,14 @@ def add_parser(sub) -> None:
         help="closed-loop runner: fused (one compiled call; DMC and PID), stepwise (the same compiled stages from a "
         "Python loop; any controller), auto (fused where possible); compiled and python: former names of fused and stepwise",
     )
+    r.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="closed loops run at the same time, in threads (the fused ones; the results are the same): "
+        "default one a controller, at most the CPUs; 1 runs them one after another",
+    )
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     r.add_argument("--report", action="store_true", help="also write report.html, the interactive report (see `dualarm report`)")
     r.add_argument("--strict", action="store_true", help="treat warnings as errors: exit 4 after writing the results")
@@ -140,7 +148,7 @@ def run(args) -> int:
     sc = load_scenario(args.scenario)
     failure = None
     try:
-        result = simulate(sc, controllers=args.controller, engine=args.engine)
+        result = simulate(sc, controllers=args.controller, engine=args.engine, workers=args.workers)
     except ConfigError as exc:
         raise named(exc, args.scenario) from None
     except UnreachableTarget as exc:

@@ -6,6 +6,9 @@
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
+
 import numpy as np
 
 from dualarm.robot._kin_fk import _mul_const_right
@@ -28,8 +31,18 @@ def _merge(mats) -> np.ndarray:
     return out
 
 
+#: tables already built, by ETS object (arms of one model and placement share theirs): (the ETS, exact) -> tables
+_TABLES: OrderedDict = OrderedDict()
+_TABLES_SIZE = 32
+_TABLES_LOCK = threading.Lock()
+
+
 def kin_table(arm, exact: bool = False):
     """``(consts, jtype, qlim)`` for the kernels, from ``arm._ets`` (the toolbox ETS with base and tool).
+
+    Built once per ETS object and option (every closed loop asks for both
+    arms' tables; building them takes ~0.15 ms an arm); each call returns
+    copies of its own.
 
     ``exact=False`` (default): ``consts`` (n+1, 4, 4), each run of constant
     elements multiplied into one matrix, ``jtype`` (n,).  ``exact=True``: one
@@ -45,7 +58,21 @@ def kin_table(arm, exact: bool = False):
     constants that are not finite homogeneous transforms.
     """
     ets = arm._ets
-    name = getattr(arm, "name", "arm")
+    key = (id(ets), bool(exact))
+    with _TABLES_LOCK:
+        hit = _TABLES.get(key)
+        if hit is not None and hit[0] is ets:  # the same object (an id is reused only once the object is gone: not while kept here)
+            _TABLES.move_to_end(key)
+            return tuple(a.copy() for a in hit[1])
+    tables = _build_table(ets, getattr(arm, "name", "arm"), exact)
+    with _TABLES_LOCK:
+        _TABLES[key] = (ets, tables)
+        while len(_TABLES) > _TABLES_SIZE:
+            _TABLES.popitem(last=False)
+    return tuple(a.copy() for a in tables)
+
+
+def _build_table(ets, name: str, exact: bool):
     runs: list[list[np.ndarray]] = [[]]  # constant elements before each joint, and after the last
     codes: list[int] = []
     qlim_cols: list[tuple[float, float]] = []

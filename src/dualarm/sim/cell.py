@@ -6,6 +6,8 @@ Everything is in SI units (m, rad, s) from here on.
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,17 +103,39 @@ class Cell:
         Row k is the command applied at sample k (aimed at sample k + 1).
         """
         s = self.scenario.servo
-        wn = 2 * math.pi * s.natural_frequency_hz
         q = self.q_master_plan
         T = self.period_s
-        qd = np.gradient(q, T, axis=0)
-        qdd = np.gradient(qd, T, axis=0)
-        cmd = q + (2 * s.damping / wn) * qd + qdd / wn**2
-        # aim at the next sample
-        out = np.empty_like(cmd)
-        out[:-1] = cmd[1:]
-        out[-1] = cmd[-1]
-        return out
+        # every closed loop of a cell asks for it: computed once per plan (the cell's arrays are read-only) and servo, a copy each call
+        key = (id(q), float(s.natural_frequency_hz), float(s.damping), float(T))
+        with _FF_LOCK:
+            hit = _FF.get(key)
+            if hit is not None and hit[0] is q:
+                _FF.move_to_end(key)
+                return hit[1].copy()
+        out = _feedforward(q, s.natural_frequency_hz, s.damping, T)
+        with _FF_LOCK:
+            _FF[key] = (q, out)
+            while len(_FF) > 8:
+                _FF.popitem(last=False)
+        return out.copy()
+
+
+#: the master's feedforward by (plan object, servo): the plan kept here so that its id stays its own
+_FF: OrderedDict = OrderedDict()
+_FF_LOCK = threading.Lock()
+
+
+def _feedforward(q: np.ndarray, natural_frequency_hz: float, damping: float, T: float) -> np.ndarray:
+    """:meth:`Cell.master_feedforward` of the planned joint path ``q`` (n, 6) rad, the servo's frequency (Hz), damping and period ``T`` (s)."""
+    wn = 2 * math.pi * natural_frequency_hz
+    qd = np.gradient(q, T, axis=0)
+    qdd = np.gradient(qd, T, axis=0)
+    cmd = q + (2 * damping / wn) * qd + qdd / wn**2
+    # aim at the next sample
+    out = np.empty_like(cmd)
+    out[:-1] = cmd[1:]
+    out[-1] = cmd[-1]
+    return out
 
 
 def _unreachable(who: str, k: int, period_s: float, T, arm: Arm | None = None, q0=None, hint: str = "") -> ConfigError:

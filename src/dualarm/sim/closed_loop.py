@@ -258,11 +258,14 @@ def qp_iteration_stats(it: np.ndarray) -> dict:
     if it.size == 0:
         return {}
     edges = [0, 1, 2, 5, 10, 20, 50, 100, 200, 500, 10**9]
-    hist, _ = np.histogram(it, bins=edges)
+    s = np.sort(it)
+    # counts in [lo, hi), the last bin closed (np.histogram's bins); the median of integers is percentile 50 exactly
+    at = np.searchsorted(s, edges[:-1], side="left").tolist() + [int(np.searchsorted(s, edges[-1], side="right"))]
+    med, p99 = np.percentile(s, [50, 99])
     return {
-        "median": float(np.median(it)), "p99": float(np.percentile(it, 99)), "max": int(it.max()),
-        "max_after_first": int(it[1:].max()) if it.size > 1 else int(it.max()),
-        "histogram": {f"{lo}-{hi - 1}" if hi < 10**9 else f">={lo}": int(c) for lo, hi, c in zip(edges[:-1], edges[1:], hist)},
+        "median": float(med), "p99": float(p99), "max": int(s[-1]),
+        "max_after_first": int(it[1:].max()) if it.size > 1 else int(s[-1]),
+        "histogram": {f"{lo}-{hi - 1}" if hi < 10**9 else f">={lo}": b - a for lo, hi, a, b in zip(edges[:-1], edges[1:], at[:-1], at[1:])},
     }
 
 

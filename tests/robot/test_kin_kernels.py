@@ -22,7 +22,7 @@ from dualarm.coordination.frames import transform
 from dualarm.errors import UnreachableTarget
 from dualarm.robot import MODEL_NAMES, Arm, DHJoint
 from dualarm.robot import _kin_kernels as kk
-from dualarm.robot._kin_ik import _ik_lm_chan
+from dualarm.robot._kin_ik import _ik_lm_chan, arm_ik_ws, ik_work_size
 
 _srand = ctypes.CDLL(None).srand  # the generator behind the C++ solver's random restart
 
@@ -258,6 +258,7 @@ def test_arm_ik_into_equals_arm_ik():
     rng = np.random.default_rng(5)
     seen = {"first": 0, "retry": 0, "fail": 0}
     q_out = np.empty(6)
+    work, piv = np.empty(ik_work_size(6)), np.empty(6, dtype=np.int64)
     for name in ARMS:
         arm = _arm(name)
         table = kk.kin_table(arm, exact=True)
@@ -290,6 +291,12 @@ def test_arm_ik_into_equals_arm_ik():
             assert kk.arm_ik_from_into(*table, T, q, T0, True, tol_m, iters, q_from) == (ok, res)
             if ok:
                 assert np.array_equal(q_from, q_ref)
+            # on the caller's scratch (the closed loop's), left dirty by the last call and poisoned: the same to the bit
+            work[: work.size // 2] = np.nan
+            q_ws = np.full(6, np.nan)
+            assert arm_ik_ws(*table, T, q, T0, True, tol_m, iters, q_ws, work, piv) == (ok, res)
+            if ok:
+                assert np.array_equal(q_ws, q_ref)
             # the pose given is the one used: the seed's own pose as the target is solved at the first check,
             # a wrong pose (T) takes steps
             tol_E = 0.5 * tol_m**2

@@ -25,6 +25,12 @@ def _walk(actual, golden, band: dict, path: str, out: list) -> None:
             return
         for k in golden:
             _walk(actual[k], golden[k], band, f"{path}.{k}", out)
+    elif isinstance(golden, list):  # a list (of numbers or tables, e.g. the supervisor's faults): element by element, in the band
+        if not isinstance(actual, list) or len(actual) != len(golden):
+            out.append(f"{path}: {actual!r} != golden {golden!r}")
+            return
+        for i, (a, g) in enumerate(zip(actual, golden)):
+            _walk(a, g, band, f"{path}[{i}]", out)
     elif isinstance(golden, float) and isinstance(actual, float):
         tol = max(band["rel"] * abs(golden), band["abs"])
         if not abs(actual - golden) <= tol:

@@ -356,3 +356,34 @@ def test_a_non_finite_controller_input_fails_alike_in_both_runners(ctrl):
     assert ctrls[0].k == ctrls[1].k == 100
     np.testing.assert_allclose(ctrls[1].u, ctrls[0].u, atol=1e-9)
     assert np.all(np.isfinite(ctrls[1].u))
+
+
+def test_pose_reference_orientations_against_scipy_in_a_turned_task_frame():
+    """The pose reference's orientations (observe, from the plan's rows in task axes, Plan.Q_task) equal
+    Rw^T rotvec(dev_R R_st_plan R0^T) by scipy, in a task frame turned against the world, with a noisy
+    orientation deviation, over the whole horizon of a few samples."""
+    import dataclasses
+
+    from dualarm.coordination.estimator import MasterEndEstimator
+    from dualarm.sim import loop
+
+    sc = _short("paper-orientation", 6, sensor={"orientation_noise_std_deg": 0.5})
+    cell = build_cell(sc)
+    T_w_task = cell.T_w_task.copy()
+    T_w_task[:3, :3] = Rotation.from_rotvec([0.3, -0.5, 0.9]).as_matrix()
+    cell = dataclasses.replace(cell, T_w_task=T_w_task)
+    sensor = LaserSensor(cell.sensor, cell.period_s, seed=sc.seed)
+    est = MasterEndEstimator.from_spec(sc.sensor, cell.period_s, sc.dmc.P)
+    pl, st, rc = loop.prepare(cell, "pose", sensor, est)
+    Rw, P = T_w_task[:3, :3], sc.dmc.P
+    checked = 0
+    for k in range(4):
+        assert loop.observe(k, pl, st, rc) == loop.OK
+        assert not np.allclose(st.dev_R, np.eye(3), atol=1e-6)  # the noisy laser's orientation deviation
+        R = st.dev_R @ cell.R_slave_tool[k + 1 : k + 1 + P] @ cell.R_home.T
+        want = Rotation.from_matrix(R).as_rotvec() @ Rw  # Rw^T v, row by row
+        np.testing.assert_allclose(st.ref[:, 3:], want, atol=1e-12, rtol=0)
+        checked += P
+        st.u[:] = st.y  # stay: the command is where the slave is
+        assert loop.actuate(k, pl, st, rc) == loop.OK
+    assert checked == 4 * P

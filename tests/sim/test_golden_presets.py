@@ -74,3 +74,20 @@ def test_seam_line_matches_its_golden_file(check_golden):
 
 def test_seam_circle_matches_its_golden_file(check_golden):
     check_golden("seam-circle", simulate(load_scenario("seam-circle")))
+
+
+def test_golden_walk_holds_lists_element_by_element_to_the_band():
+    """Lists in the metrics (the supervisor's faults: tables of floats) are held to the band element by element,
+    not to exact equality; out of the band, a different length or a different discrete value is a difference."""
+    from conftest import _walk
+
+    band = {"rel": 1e-9, "abs": 1e-12}
+    golden = [{"kind": "blackout", "worst_error_mm": 0.17618883939558824}, 0.5]
+    diffs: list = []
+    _walk([{"kind": "blackout", "worst_error_mm": 0.17618883939558616}, 0.5 * (1 + 5e-10)], golden, band, "m", diffs)
+    assert diffs == []
+    for bad in ([{"kind": "blackout", "worst_error_mm": 0.1762}, 0.5], [{"kind": "freeze", "worst_error_mm": 0.17618883939558824}, 0.5],
+                [{"kind": "blackout", "worst_error_mm": 0.17618883939558824}]):
+        diffs = []
+        _walk(bad, golden, band, "m", diffs)
+        assert len(diffs) == 1, bad

@@ -17,7 +17,7 @@ from numba import njit, types
 from dualarm._jitcache import drop_stale
 from dualarm.robot._kin_fk import _n_joints, fk_into, jacob0_into
 
-__all__ = ["angle_axis_into", "ik_lm_chan", "arm_ik_into", "arm_ik_from_into"]
+__all__ = ["angle_axis_into", "ik_lm_chan", "arm_ik_into", "arm_ik_from_into", "arm_ik_ws", "ik_work_size"]
 
 _PI = 3.14159265358979323846264338327950288  # the C++ PI (== math.pi)
 _PI_X2 = 6.283185307179586  # the C++ PI_x2
@@ -331,6 +331,21 @@ def _ik_lm_chan(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q, T0, have_
     """:func:`ik_lm_chan`; with ``have_T0``, ``T0`` (4, 4) is the tool pose at q0 (``fk_into`` of q0, to the bit),
     used instead of computing the first iteration's forward kinematics again."""
     n = out_q.shape[0]
+    return _ik_lm_chan_ws(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q, T0, have_T0, np.empty(ik_work_size(n)),
+                          np.empty(n, dtype=np.int64))
+
+
+@_jit
+def ik_work_size(n):
+    """Floats of the IK's work buffer for n joints: Te (16) | e (6) | J (6n) | A (n^2) | X (n^2) | g (n) | dq (n) | the second seed (n)."""
+    return 22 + 9 * n + 2 * n * n
+
+
+@_jit
+def _ik_lm_chan_ws(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q, T0, have_T0, work, piv):
+    """:func:`_ik_lm_chan` on the caller's scratch (allocates nothing): ``work`` (>= :func:`ik_work_size` (n),) floats,
+    ``piv`` (n,) int64; the same operations, the same answer to the bit."""
+    n = out_q.shape[0]
     if n != _n_joints(jtype) or qlim.shape[1] != n:
         raise ValueError("ik_lm_chan: out_q or qlim do not fit the joint table")
     q = out_q
@@ -339,8 +354,6 @@ def _ik_lm_chan(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q, T0, have_
             q[i] = q0[i]
     else:
         _rand_q(qlim, q)
-    # one work buffer: Te (16) | e (6) | J (6n) | A (n^2) | X (n^2) | g (n) | dq (n)
-    work = np.empty(22 + 8 * n + 2 * n * n)
     Te = work[0:16].reshape((4, 4))
     e = work[16:22]
     o = 22
@@ -352,7 +365,6 @@ def _ik_lm_chan(consts, jtype, qlim, T, q0, ilimit, tol_E, lam, out_q, T0, have_
     o += n * n
     g = work[o : o + n]
     dq = work[o + n : o + 2 * n]
-    piv = np.empty(n, dtype=np.int64)
     E = 0.0
     solution = 0
     it = 0
@@ -403,16 +415,26 @@ def arm_ik_into(consts, jtype, qlim, T, q0, tol_m, max_iterations, out_q):
 def arm_ik_from_into(consts, jtype, qlim, T, q0, T0, have_T0, tol_m, max_iterations, out_q):
     """:func:`arm_ik_into` given, with ``have_T0``, the tool pose at q0 (``T0`` = ``fk_into`` of q0, 4x4):
     the same answer to the bit, one forward kinematics fewer (the closed loop has it from the measurement)."""
+    n = q0.shape[0]
+    return arm_ik_ws(consts, jtype, qlim, T, q0, T0, have_T0, tol_m, max_iterations, out_q, np.empty(ik_work_size(n)),
+                     np.empty(n, dtype=np.int64))
+
+
+@_jit
+def arm_ik_ws(consts, jtype, qlim, T, q0, T0, have_T0, tol_m, max_iterations, out_q, work, piv):
+    """:func:`arm_ik_from_into` on the caller's scratch (allocates nothing; the closed loop's): ``work``
+    (:func:`ik_work_size` (n),) floats, ``piv`` (n,) int64.  The same answer to the bit."""
     # = Python's 0.5 * tol_m**2; the exponent is kept opaque (2.0 for finite tol_m) so that
     # LLVM calls pow instead of squaring
     tol_E = 0.5 * _c_pow(tol_m, 2.0 + 0.0 * tol_m)
-    # the second seed, taken before out_q is written (q0 may be out_q)
-    q1 = np.empty(q0.shape[0])
-    for i in range(q0.shape[0]):
+    # the second seed, taken before out_q is written (q0 may be out_q); the work buffer's last n floats
+    n = q0.shape[0]
+    q1 = work[ik_work_size(n) - n : ik_work_size(n)]
+    for i in range(n):
         q1[i] = q0[i] + 1e-3
-    ok, res, _it = _ik_lm_chan(consts, jtype, qlim, T, q0, max_iterations, tol_E, 1.0, out_q, T0, have_T0)
+    ok, res, _it = _ik_lm_chan_ws(consts, jtype, qlim, T, q0, max_iterations, tol_E, 1.0, out_q, T0, have_T0, work, piv)
     if not ok:
-        ok, res, _it = ik_lm_chan(consts, jtype, qlim, T, q1, 4 * max_iterations, tol_E, 1.0, out_q)
+        ok, res, _it = _ik_lm_chan_ws(consts, jtype, qlim, T, q1, 4 * max_iterations, tol_E, 1.0, out_q, T, False, work, piv)
     return ok, res
 
 

@@ -67,7 +67,8 @@ from dualarm.coordination.supervisor import (  # noqa: F401 - the supervisor reg
     brake_step, deliver_newest, enter_stop, hold_forecast_into, screen_frame, supervise, supervisor_settings, supervisor_state,
 )
 from dualarm.robot._command_check import CHECK_OK, command_check
-from dualarm.robot._kin_kernels import arm_ik_from_into, fk_into
+from dualarm.robot._kin_ik import arm_ik_ws
+from dualarm.robot._kin_kernels import fk_into
 from dualarm.plant._mj_kernel import arm_period
 from dualarm.robot.servo import servo_period
 from dualarm.sim._laser_between import laser_between
@@ -120,7 +121,7 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     T_st, T_me, T_des, R_a, R_b, dev_R, v3 = st.T_st, st.T_me, st.T_des, st.R_a, st.R_b, st.dev_R, st.v3
     y, ref, est, fail, counts = st.y, st.ref, st.est, st.fail, st.counts
     sensor_hist, m_valid, m_pos, m_rot = st.sensor_hist, st.m_valid, st.m_pos, st.m_rot
-    p_me_plan, R_st_plan, off_plan, R0, Tw = pl.p_me_plan, pl.R_st_plan, pl.off_plan, pl.R0, pl.T_w_task
+    p_me_plan, off_plan, Tw = pl.p_me_plan, pl.off_plan, pl.T_w_task
     K = rc.reference.shape[0] - 1
     cfg_i = pl.cfg_i
     lat, P = cfg_i[1], cfg_i[2]
@@ -194,7 +195,14 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
         _copy_rows(rc.command[k - 1], rc.command[k])
         _copy_rows(rc.q_s_cmd[k - 1], rc.q_s_cmd[k])
         return OK
-    # reference over the horizon: the deviation applied to the master plan, through T_me_st
+    # reference over the horizon: the deviation applied to the master plan, through T_me_st; for pose outputs the
+    # orientation log(Rw^T dev_R R_st_plan R0^T Rw) = log((Rw^T dev_R Rw) Q_task): the deviation in task axes once (R_b)
+    Q_task = pl.Q_task
+    if pose:
+        mul3_into(dev_R, Tw, R_a)
+        for r in range(3):
+            for c in range(3):
+                R_b[r, c] = Tw[0, r] * R_a[0, c] + Tw[1, r] * R_a[1, c] + Tw[2, r] * R_a[2, c]
     for i in range(P):
         kk = k + 1 + i
         if hold:  # supervisor region: the forecast decays toward the plan while the data is stale
@@ -206,11 +214,10 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
             v3[c] = p_me_plan[kk, c] + v3[c] + off
         to_task_into(v3, Tw, ref[i], 0)
         if pose:
-            mul3_into(dev_R, R_st_plan[kk], R_a)
-            mul3t_into(R_a, R0, R_b)
-            log_so3_into(R_b, v3)
+            mul3_into(R_b, Q_task[kk], R_a)
+            log_so3_into(R_a, v3)
             for c in range(3):
-                ref[i, 3 + c] = v3[0] * Tw[0, c] + v3[1] * Tw[1, c] + v3[2] * Tw[2, c]
+                ref[i, 3 + c] = v3[c]
     if stop:  # supervisor region: in a protective stop the controller is asked to stay where the slave is
         for i in range(P):
             for c in range(y.shape[0]):
@@ -252,7 +259,7 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
     same = True
     for c in range(q_s.shape[0]):
         same &= q_s[c] == q_rec[c]
-    ok, res = arm_ik_from_into(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, q_s, st.T_st, same, IK_TOL, IK_ITERATIONS, q_new)
+    ok, res = arm_ik_ws(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, q_s, st.T_st, same, IK_TOL, IK_ITERATIONS, q_new, st.ik_work, st.ik_piv)
     if not ok and supervised:  # supervisor region: an unreachable command stops the slave for good
         enter_stop(st.sup, R_IK, -1, res)
         return _brake(k, pl, st, rc)

@@ -59,6 +59,9 @@ Plan = namedtuple(
         # positions, velocities and torques by sample (sim.physics_stage.master_run)
         "ph_addr", "ph_cfg", "m_run",
         "ph_cfg1",  # the slave's period settings (4,) for one plant period (ph_cfg: for the control period's n)
+        # pose outputs: the planned tool orientation relative to home in task axes, Rw^T R_st_plan[k] R0^T Rw (Rw the task
+        # frame's rotation), by plan row (the reference's orientations: log(Rw^T dev_R Rw Q_task[k])); (1, 3, 3) otherwise
+        "Q_task",
     ],
 )
 #: what changes during a run
@@ -81,6 +84,7 @@ State = namedtuple(
         # a laser frame acquired between samples (stamped at the next): its sensor pose (n, 4, 4), the master's plan there (n, 3) m
         # and (n, 3, 3) orientation, whether the frame of a sample is one (n,); (1, ...) when the laser's instants are all samples
         "acq_Ts", "acq_plan", "acq_R", "acq_off",
+        "ik_work", "ik_piv",  # the slave IK's scratch (robot._kin_ik.arm_ik_ws): floats (ik_work_size(6),), pivots (6,) int64
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -167,6 +171,12 @@ def _per_plant_period(ph_cfg, n_p: int) -> np.ndarray:
     return out
 
 
+def _plan_in_task(cell) -> np.ndarray:
+    """The slave tool's planned orientation relative to home in task axes by plan row, Rw^T R_st R0^T Rw (see Plan.Q_task)."""
+    Rw = np.asarray(cell.T_w_task, dtype=float)[:3, :3]
+    return np.ascontiguousarray(Rw.T @ np.asarray(cell.R_slave_tool, dtype=float) @ (np.asarray(cell.R_home, dtype=float).T @ Rw))
+
+
 def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) -> tuple[Plan, State, Record]:
     """The run's arrays: constants from the cell, a fresh state, empty records.
 
@@ -184,6 +194,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
     ``physics``: the run's :class:`~dualarm.sim.physics_stage.CellPhysics`
     (both arms at rest at their starts) for ``plant.kind = "mujoco"``.
     """
+    from dualarm.robot._kin_ik import ik_work_size
     from dualarm.robot._kin_kernels import kin_table
 
     K, T = cell.samples, cell.period_s
@@ -221,6 +232,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
         c(mode, dtype=np.int64), c(lat_acq, dtype=np.int64), c(sup_cfg, dtype=float), c(tr, dtype=float),
         *ph_plan,
         _per_plant_period(ph_plan[1], n_p),
+        _plan_in_task(cell) if pose else np.zeros((1, 3, 3)),
     )
     st = State(
         np.array(cell.q_slave_home, dtype=float), np.zeros(6), np.array(cell.q_master_plan[0], dtype=float), np.zeros(6),
@@ -236,6 +248,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
         *ph_state,
         np.zeros((n if between else 1, 4, 4)), np.zeros((n if between else 1, 3)), np.zeros((n if between else 1, 3, 3)),
         np.zeros(n if between else 1, dtype=np.bool_),
+        np.zeros(ik_work_size(6)), np.zeros(6, dtype=np.int64),
     )
     rc = Record(
         np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),

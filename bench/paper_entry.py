@@ -30,9 +30,17 @@ def paper_scenario() -> dict:
     t0 = time.perf_counter()
     tune_pid(a00, sc.timing.period_s)
     tune_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res_default = simulate(sc)
-    wall = time.perf_counter() - t0
+    # simulate() with its default workers (the controllers' fused runs in threads) and with workers=1, interleaved: wall and CPU
+    ends: dict = {None: ([], []), 1: ([], [])}
+    for _ in range(5):
+        for w in (None, 1):
+            t0, c0 = time.perf_counter(), time.process_time()
+            r = simulate(sc, workers=w)
+            ends[w][0].append(time.perf_counter() - t0)
+            ends[w][1].append(time.process_time() - c0)
+            if w is None:
+                res_default = r
+    wall = float(np.median(ends[None][0]))
     t0 = time.perf_counter()
     res_python = simulate(sc, engine="python")
     wall_py = time.perf_counter() - t0
@@ -81,6 +89,9 @@ def paper_scenario() -> dict:
         "pid_tuning_s": tune_s,
         "end_to_end_wall_s": wall,
         "end_to_end_realtime": sim_s / wall,
+        "end_to_end_cpu_s": float(np.median(ends[None][1])),
+        "end_to_end_serial_wall_s": float(np.median(ends[1][0])),
+        "end_to_end_serial_cpu_s": float(np.median(ends[1][1])),
         "end_to_end_python_wall_s": wall_py,
         "build_cell_s": t1 - t0,
         "identify_s": t2 - t1,

@@ -98,6 +98,12 @@ def paper_lines(p) -> list[str]:
         f"{p['end_to_end_wall_s']:.3f} s wall = {p['end_to_end_realtime']:.1f} simulated s per wall s "
         f"(Python loop: {p['end_to_end_python_wall_s']:.2f} s); the first run in a process also loads numba's cached kernels "
         f"and tunes the PID ({p['pid_tuning_s']:.2f} s, remembered per model): {p['end_to_end_first_wall_s']:.2f} s",
+    ]
+    if "end_to_end_serial_wall_s" in p:
+        out.append(f"  median of 5 interleaved: the two runs in threads (the default) {1e3 * p['end_to_end_wall_s']:.1f} ms wall, "
+                   f"CPU of all threads {1e3 * p['end_to_end_cpu_s']:.1f} ms; one after another (workers=1) "
+                   f"{1e3 * p['end_to_end_serial_wall_s']:.1f} ms wall, CPU {1e3 * p['end_to_end_serial_cpu_s']:.1f} ms")
+    out += [
         f"  set-up: build_cell {p['build_cell_s']:.3f} s, identify {p['identify_s']:.3f} s",
     ]
     for name, e in (("Python loop", py), ("compiled loop", cp)):

@@ -127,6 +127,14 @@ def test_workers_must_be_a_positive_integer(bad):
     assert exc.value.field == "workers"
 
 
+def test_the_fused_runner_releases_the_gil():
+    """What makes the threads run at the same time: the fused runner is compiled with nogil (a kernel it calls holds no GIL of its own)."""
+    from dualarm.sim import loop
+
+    assert loop.run_fused.targetoptions.get("nogil") is True
+    assert loop.run_fused.targetoptions.get("nopython") is True
+
+
 def test_the_default_is_one_thread_a_fused_run_at_most_the_cpus(monkeypatch):
     monkeypatch.setattr(runs, "usable_cpus", lambda: 2)
     assert [runs.default_workers(n) for n in (0, 1, 2, 3, 5)] == [1, 1, 2, 2, 2]
@@ -159,3 +167,36 @@ def test_qp_iteration_stats_equal_numpys_histogram_median_and_percentile():
         assert got["median"] == float(np.median(it)) and got["p99"] == float(np.percentile(it, 99))
         assert got["max"] == int(it.max()) and got["max_after_first"] == int((it[1:] if it.size > 1 else it).max())
     assert qp_iteration_stats(np.zeros(0, dtype=np.int64)) == {}
+
+
+def test_the_physics_arms_asked_for_by_two_threads_at_once_are_built_once():
+    import time
+
+    from dualarm.sim import physics_stage
+
+    built = []
+
+    def build():
+        built.append(threading.current_thread().name)
+        time.sleep(0.05)  # long enough for the other thread to ask meanwhile
+        return object()
+
+    key = ("test-only", threading.get_ident(), time.perf_counter_ns())
+    got = []
+    threads = [threading.Thread(target=lambda: got.append(physics_stage._kept(key, build))) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(built) == 1 and len(got) == 2 and got[0] is got[1]
+    physics_stage._KEPT.pop(key, None)
+
+
+def test_threads_building_their_physics_arms_afresh_give_the_serial_runs():
+    from dualarm.sim.cell_cache import uncached
+
+    sc = load_scenario("paper-dynamics").with_overrides(SHORT)
+    with uncached():
+        serial = simulate(sc, workers=1)
+        threaded = simulate(sc, workers=2)
+    _runs_equal(serial, threaded)

@@ -32,6 +32,7 @@ import numpy as np
 _KEPT: OrderedDict = OrderedDict()
 _SIZE = 8
 _LOCK = threading.Lock()
+_BUILDING = threading.RLock()
 
 
 def _key(cell, *parts) -> tuple:
@@ -44,20 +45,30 @@ def _key(cell, *parts) -> tuple:
 
 
 def _kept(key, build):
-    """``build()`` once per key (unless the cell cache is switched off); the kept value after."""
+    """``build()`` once per key (unless the cell cache is switched off); the kept value after.
+
+    One build at a time (:data:`_BUILDING`): the runs of one simulate() in threads (:mod:`dualarm.sim.runs`)
+    ask for the same arms at once; the first builds them, the others wait for it and take its (and MuJoCo's
+    model compiler is never run from two threads at once).
+    """
     from dualarm.sim.cell_cache import CACHE
 
     if CACHE.size == 0:
-        return build()
+        with _BUILDING:
+            return build()
     with _LOCK:
         if key in _KEPT:
             _KEPT.move_to_end(key)
             return _KEPT[key]
-    value = build()
-    with _LOCK:
-        _KEPT[key] = value
-        while len(_KEPT) > _SIZE:
-            _KEPT.popitem(last=False)
+    with _BUILDING:
+        with _LOCK:
+            if key in _KEPT:  # built by another thread meanwhile
+                return _KEPT[key]
+        value = build()
+        with _LOCK:
+            _KEPT[key] = value
+            while len(_KEPT) > _SIZE:
+                _KEPT.popitem(last=False)
     return value
 
 

@@ -228,7 +228,7 @@ class MasterEndEstimator:
 
     def __init__(self, compensate_latency: bool = True, filter_hz: float | None = None, period_s: float = 1e-3, order: int = 1,
                  *, kind: str | None = None, noise_std_m: float = 0.0, horizon_samples: int = 50, measure_every: int = 1,
-                 drift_psd: float = 1e-8, vibration_psd: float = 1e-8, band_hz=(0.5, 12.0), models: int = 32,
+                 drift_psd: float = 1e-9, vibration_psd: float = 2e-9, band_hz=(0.5, 12.0), models: int = 32,
                  shrink: bool = True, latency_samples: int = 0):
         if order not in (1, 2):
             raise ValueError("order must be 1 or 2")

@@ -65,8 +65,22 @@ Shrinkage toward the plan: the predicted deviation ``mu`` of mixture
 variance ``var`` is used as ``mu * mu^2 / (mu^2 + var)`` (a Wiener-type gain
 with ``mu^2`` as the signal's power), so a prediction too uncertain to help
 falls back toward the plan (no tracking) instead of extrapolating into
-trouble.  The variance is computed at the trajectory's two ends and
-interpolated linearly between them.
+trouble.  The variance is computed at the trajectory's two ends and its
+middle, a parabola in the time between them: in the first tenths of a second
+the rates are unknown and the variance grows as the square of the time ahead
+(10 ms after the first frame of a 2 Hz vibration, the std 30 ms ahead is
+0.32 mm, a straight line between the ends says 0.42 mm, and 90 ms later 0.035
+against 0.047), so a straight line pulled the start of the forecast toward
+the plan and the slave lagged the master through the start.
+
+Process noise and frequency lock: a model's oscillator gain is about
+``sqrt(q_osc dt / R)`` a measurement; the larger it is, the better a model
+at the wrong frequency follows the data by turning its amplitude and phase,
+and the less the likelihoods tell the models apart.  At 1 kHz and 0.02 mm
+noise, ``q_osc`` = 0.01 mm^2/s gave 0.16 (an amplitude bandwidth near 25 Hz):
+on a 2 Hz vibration the best model was still at 0.8-1.3 Hz (weight 0.1-0.14)
+0.3 s in, its forecast 50 ms ahead up to 0.1 mm off.  The default 0.002
+mm^2/s (gain 0.07) is at 1.5-1.7 Hz by then and 1.9 Hz by 0.5 s.
 
 The model variance does not see a model that is wrong (while the bank has
 not found the frequencies, or a motion no model covers), so the forecast is
@@ -293,9 +307,11 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
     T = st[KB + K_T]
     tau0 = (base - st[KB + K_J]) * T
     skip, wskip = cfg[C0 + C_SKIP], cfg[C0 + C_WSKIP]
-    # the variances at the trajectory's two ends (of every axis, before its mean is written)
+    # the variances at the trajectory's two ends and middle (of every axis, before its mean is written)
     mo = mixture_all(st, cfg, tau0)
     va3 = (st[mo + 3], st[mo + 4], st[mo + 5])
+    mo = mixture_all(st, cfg, tau0 + 0.5 * (L - 1) * T)
+    vm3 = (st[mo + 3], st[mo + 4], st[mo + 5])
     mo = mixture_all(st, cfg, tau0 + (L - 1) * T)
     vb3 = (st[mo + 3], st[mo + 4], st[mo + 5])
     wv = _weights(st, cfg) + 1
@@ -333,7 +349,9 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
                 st[qa + q] = st[qc + q] * a + st[qs + q] * b
                 st[qb + q] = -st[qs + q] * a + st[qc + q] * b
             st[tb + 3 * i + c] = acc
-        va, vb = va3[c], vb3[c]
+        # the variance at the trajectory's ends and middle, a parabola in the sample between them
+        va, vm, vb = va3[c], vm3[c], vb3[c]
+        v1, v2 = 4.0 * vm - 3.0 * va - vb, 2.0 * (va + vb - 2.0 * vm)
         # the forecast for the sample lead ahead, kept to be compared with its measurement (see _realised)
         lead = int(cfg[C0 + C_LEAD])
         ro = sp + 6 * M + 4 * ((int(base) + lead) % L)
@@ -341,7 +359,8 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
         st[ro + 1 + c] = st[tb + 3 * lead + c]
         if cfg[C0 + C_SHRINK] != 0.0:
             for i in range(L):
-                var = va + (vb - va) * i / (L - 1)
+                x = i / (L - 1)
+                var = max(va + x * (v1 + x * v2), 0.0)
                 mu = st[tb + 3 * i + c]
                 den = mu * mu + var
                 st[tb + 3 * i + c] = mu * mu * mu / den if den > 0.0 else 0.0

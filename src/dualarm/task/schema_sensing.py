@@ -91,9 +91,11 @@ class SensorSpec(_Model):
     #: estimator = "polynomial": 1: deviation and rate; 2: deviation, rate and acceleration
     deviation_filter_order: Annotated[int, Field(ge=1, le=2)] = 1
     #: estimator = "kalman": PSD of the drift's acceleration (mm^2/s^3)
-    kalman_drift_psd_mm2_s3: PositiveFloat = 0.01
-    #: estimator = "kalman": PSD of the vibration's amplitude random walk (mm^2/s)
-    kalman_vibration_psd_mm2_s: PositiveFloat = 0.01
+    kalman_drift_psd_mm2_s3: PositiveFloat = 0.001
+    #: estimator = "kalman": PSD of the vibration's amplitude random walk (mm^2/s); the default lets an
+    #: amplitude wander 0.045 mm in a second, slow enough that the bank's models tell frequencies apart
+    #: (see coordination/kalman.py)
+    kalman_vibration_psd_mm2_s: PositiveFloat = 0.002
     #: estimator = "kalman": the band (Hz) the bank's model frequencies span, log-spaced
     kalman_band_hz: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2, validate_default=True)] = [0.5, 12.0]
     #: estimator = "kalman": number of models (frequencies) in the bank

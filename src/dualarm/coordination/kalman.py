@@ -112,7 +112,7 @@ from numba import njit
 from dualarm._jitcache import drop_stale
 from dualarm.coordination.kalman_model import (  # noqa: F401 - the bank's layout and settings, used through this module
     AMP_SKIP, C0, CHECK_S, C_ETC, C_H, C_L, C_LEAD, C_M, C_O0, C_OMEGA, C_P0, C_QD, C_QO, C_R, C_RATIO, C_SHRINK,
-    C_SKIP, C_SPEC, C_SPREAD, C_SSTOL, C_V0, C_WSKIP, ERROR_MIN, ERROR_N, ERROR_TC, KB, K_BASE, K_E, K_EW, K_HAS,
+    C_SKIP, C_SPEC, C_SPREAD, C_SSTOL, C_V0, C_WSKIP, ERROR_MIN, ERROR_N, ERROR_TC, EXP_FLOOR, KB, K_BASE, K_E, K_EW, K_HAS,
     K_HEAD, K_J, K_J0, K_M, K_NOW, K_ON, K_SEED, K_T, K_TB, K_UPD, K_W1, K_W2, LOGW_FLOOR, MACT, MCS, MCT, MDT, MK,
     MLS, MP, MS, MSTEADY, MSZ, MW, NP, PEAK_RATIO, PEAK_SNR, R_FLOOR, SPECTRUM_TC, SPREAD, SS_TOL, WARMUP,
     WEIGHT_SKIP, _full_update, _layout, _omegas, _peak, _seed, _spectrum, _start_model, bank_settings, bank_state,
@@ -227,7 +227,8 @@ def _weights(st, cfg):  # pragma: no cover - compiled
     for c in range(3):
         wsum = 0.0
         for m in range(M2):
-            e = math.exp(st[wb + c * M2 + m]) if st[pb + MSZ * m + MACT] != 0.0 else 0.0
+            lw = st[wb + c * M2 + m]
+            e = 0.0 if st[pb + MSZ * m + MACT] == 0.0 else (EXP_FLOOR if lw == LOGW_FLOOR else math.exp(lw))
             st[wv + 1 + c * M2 + m] = e
             wsum += e
         for m in range(M2):
@@ -262,9 +263,11 @@ def mixture_all(st, cfg, tau):  # pragma: no cover - compiled
         if w0 < wskip and w1 < wskip and w2 < wskip:
             continue
         n, wa, wbb = _omegas(st, cfg, m)
-        h0, h1, h2, h3, h4, h5 = 1.0, tau, math.cos(wa * tau), math.sin(wa * tau), 0.0, 0.0
+        h0, h1, h2, h3, h4, h5 = 1.0, tau, 1.0, 0.0, 0.0, 0.0
+        if tau != 0.0:
+            h2, h3 = math.cos(wa * tau), math.sin(wa * tau)
         if n == 6:
-            h4, h5 = math.cos(wbb * tau), math.sin(wbb * tau)
+            h4, h5 = (1.0, 0.0) if tau == 0.0 else (math.cos(wbb * tau), math.sin(wbb * tau))
         h = (h0, h1, h2, h3, h4, h5)
         s = 0.0
         for r in range(n):

@@ -37,8 +37,9 @@ NP = 9
 C0 = 5
 C_M, C_L, C_H, C_R, C_QD, C_QO, C_P0, C_V0, C_O0, C_SHRINK, C_SKIP, C_WSKIP, C_SSTOL, C_SPEC, C_RATIO, C_SPREAD, C_LEAD, C_ETC = range(18)
 C_OMEGA = 18
-#: floor of the log weights (relative to the best model)
+#: floor of the log weights (relative to the best model), and its exp
 LOGW_FLOOR = -50.0
+EXP_FLOOR = math.exp(LOGW_FLOOR)
 #: floor of the measurement variance (m^2): (1 um)^2
 R_FLOOR = 1e-12
 #: defaults: oscillator amplitude (m) and weight left out of the trajectory, steady-state tolerance, spectrum's time

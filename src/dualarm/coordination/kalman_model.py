@@ -154,10 +154,55 @@ def _start_model(st, cfg, o, n, wa, wb):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _full_update4(st, cfg, o, dt, ca, sa, cb, sb):  # pragma: no cover - compiled
+    """:func:`_full_update` of a one-oscillator model (4 states), in registers: the same operations in the same order
+    (the products by F's ones and zeros left out are exact), so the same numbers to the bit."""
+    P00, P01, P02, P03 = st[o], st[o + 1], st[o + 2], st[o + 3]
+    P10, P11, P12, P13 = st[o + 6], st[o + 7], st[o + 8], st[o + 9]
+    P20, P21, P22, P23 = st[o + 12], st[o + 13], st[o + 14], st[o + 15]
+    P30, P31, P32, P33 = st[o + 18], st[o + 19], st[o + 20], st[o + 21]
+    # A = F P: row 0 = P0 + dt P1, row 1 = P1, rows 2-3 the rotation of rows 2-3
+    A00, A01, A02, A03 = P00 + dt * P10, P01 + dt * P11, P02 + dt * P12, P03 + dt * P13
+    A20, A21, A22, A23 = ca * P20 + sa * P30, ca * P21 + sa * P31, ca * P22 + sa * P32, ca * P23 + sa * P33
+    A30, A31, A32, A33 = -sa * P20 + ca * P30, -sa * P21 + ca * P31, -sa * P22 + ca * P32, -sa * P23 + ca * P33
+    # P = A F' + Q
+    qd, qo = cfg[C0 + C_QD], cfg[C0 + C_QO]
+    P00, P01, P02, P03 = A00 + A01 * dt + qd * dt * dt * dt / 3.0, A01 + qd * dt * dt / 2.0, A02 * ca + A03 * sa, A02 * -sa + A03 * ca
+    P10, P11, P12, P13 = P10 + P11 * dt + qd * dt * dt / 2.0, P11 + qd * dt, P12 * ca + P13 * sa, P12 * -sa + P13 * ca
+    P20, P21, P22, P23 = A20 + A21 * dt, A21, A22 * ca + A23 * sa + qo * dt, A22 * -sa + A23 * ca
+    P30, P31, P32, P33 = A30 + A31 * dt, A31, A32 * ca + A33 * sa, A32 * -sa + A33 * ca + qo * dt
+    # H = [1, 0, 1, 0]
+    h0, h1, h2, h3 = P00 + P02, P10 + P12, P20 + P22, P30 + P32
+    S = cfg[C0 + C_R] + h0 + h2
+    tol = cfg[C0 + C_SSTOL]
+    steady = tol > 0.0 and dt == st[o + MDT] and abs(S - st[o + MS]) <= tol * S
+    k0, k1, k2, k3 = h0 / S, h1 / S, h2 / S, h3 / S
+    if (abs(k0 - st[o + MK]) > tol * abs(k0) or abs(k1 - st[o + MK + 1]) > tol * abs(k1) or abs(k2 - st[o + MK + 2]) > tol * abs(k2)
+            or abs(k3 - st[o + MK + 3]) > tol * abs(k3)):
+        steady = False
+    st[o + MK], st[o + MK + 1], st[o + MK + 2], st[o + MK + 3] = k0, k1, k2, k3
+    st[o], st[o + 1], st[o + 2], st[o + 3] = P00 - k0 * h0, P01 - k0 * h1, P02 - k0 * h2, P03 - k0 * h3
+    st[o + 6], st[o + 7], st[o + 8], st[o + 9] = P10 - k1 * h0, P11 - k1 * h1, P12 - k1 * h2, P13 - k1 * h3
+    st[o + 12], st[o + 13], st[o + 14], st[o + 15] = P20 - k2 * h0, P21 - k2 * h1, P22 - k2 * h2, P23 - k2 * h3
+    st[o + 18], st[o + 19], st[o + 20], st[o + 21] = P30 - k3 * h0, P31 - k3 * h1, P32 - k3 * h2, P33 - k3 * h3
+    st[o + MS] = S
+    st[o + MLS] = math.log(S)
+    st[o + MSTEADY] = 1.0 if steady else 0.0
+    st[o + MDT] = dt
+    st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3] = ca, sa, cb, sb
+
+
+@njit(cache=True, nogil=True)
 def _full_update(st, cfg, o, n, dt, wa, wb, sc):  # pragma: no cover - compiled
     """Model block at ``o``: P = F P F' + Q, gain, S, P = P - K H P; steady when P moved less than the tolerance at an unchanged dt."""
     fa, fb, A, ph = sc, sc + 6, sc + 12, sc + 84
-    ca, sa, cb, sb = math.cos(wa * dt), math.sin(wa * dt), math.cos(wb * dt), math.sin(wb * dt)
+    if dt == st[o + MDT]:  # the oscillators' cos/sin over this dt, kept from the last update
+        ca, sa, cb, sb = st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3]
+    else:
+        ca, sa, cb, sb = math.cos(wa * dt), math.sin(wa * dt), math.cos(wb * dt), math.sin(wb * dt)
+    if n == 4:
+        _full_update4(st, cfg, o, dt, ca, sa, cb, sb)
+        return
     st[fa], st[fb], st[fa + 1], st[fb + 1] = 1.0, dt, 0.0, 1.0
     st[fa + 2], st[fb + 2], st[fa + 3], st[fb + 3] = ca, sa, -sa, ca
     st[fa + 4], st[fb + 4], st[fa + 5], st[fb + 5] = cb, sb, -sb, cb

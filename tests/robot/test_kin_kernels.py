@@ -22,7 +22,7 @@ from dualarm.coordination.frames import transform
 from dualarm.errors import UnreachableTarget
 from dualarm.robot import MODEL_NAMES, Arm, DHJoint
 from dualarm.robot import _kin_kernels as kk
-from dualarm.robot._kin_ik import _ik_lm_chan, arm_ik_ws, ik_work_size
+from dualarm.robot._kin_ik import _ik_lm_chan, arm_ik_warm_ws, arm_ik_ws, ik_work_size
 
 _srand = ctypes.CDLL(None).srand  # the generator behind the C++ solver's random restart
 
@@ -367,3 +367,33 @@ def test_kin_table_is_built_once_per_ets_and_each_call_gets_copies():
     flip = kk.kin_table(_flip_arm())
     assert flip[1].tolist() == [0 + 8, 1, 4 + 8, 2 + 8, 3 + 8, 2]
     assert kk.kin_table(arm)[1].tolist() != flip[1].tolist()
+
+
+def test_arm_ik_warm_ws_is_the_toolbox_solver_from_the_seed_then_arm_ik():
+    """The warm-started IK: with a seed, the toolbox's C++ LM from that seed (bit for bit: q, residual), accepted when it
+    converges within the limits; without one, or when that search fails (a NaN seed), Arm.ik from q0 to the bit."""
+    rng = np.random.default_rng(11)
+    work, piv = np.empty(ik_work_size(6)), np.empty(6, dtype=np.int64)
+    for name in ARMS:
+        arm = _arm(name)
+        table = kk.kin_table(arm, exact=True)
+        lo, hi = arm.qlim
+        for k in range(8):
+            q0 = lo + (hi - lo) * rng.uniform(0.15, 0.85, 6)  # inside the limits (a prismatic joint's too)
+            q_star = q0 + rng.normal(0, 0.02, 6)
+            T = arm.fk(q_star)
+            seed = q_star + rng.normal(0, 1e-6, 6)  # what the loop's extrapolation gives: ~1e-6 rad from the answer
+            T0 = np.empty((4, 4))
+            kk.fk_into(table[0], table[1], q0, T0)
+            q_w = np.full(6, np.nan)
+            ok, res, warm = arm_ik_warm_ws(*table, T, seed, True, q0, T0, True, 1e-9, 60, q_w, work, piv)
+            q_ref, ok_ref, res_ref = arm._ik_lm(T, seed, 60, 0.5 * 1e-9**2)  # the toolbox's C++ from the seed
+            assert ok and warm and ok_ref, (name, k)
+            assert np.array_equal(q_w, q_ref) and res == res_ref, (name, k)
+            np.testing.assert_allclose(arm.fk(q_w), T, atol=2e-9, rtol=0)
+            # no seed, or a seed whose search fails: Arm.ik from q0
+            want = arm.ik(T, q0)
+            for has, s in ((False, seed), (True, np.full(6, np.nan))):
+                q_c = np.full(6, np.nan)
+                ok, _res, warm = arm_ik_warm_ws(*table, T, s, has, q0, T0, True, 1e-9, 60, q_c, work, piv)
+                assert ok and not warm and np.array_equal(q_c, want), (name, k, has)

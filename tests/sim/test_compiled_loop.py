@@ -387,3 +387,34 @@ def test_pose_reference_orientations_against_scipy_in_a_turned_task_frame():
         st.u[:] = st.y  # stay: the command is where the slave is
         assert loop.actuate(k, pl, st, rc) == loop.OK
     assert checked == 4 * P
+
+
+def test_the_slave_ik_starts_from_the_extrapolation_of_its_last_two_solutions():
+    """actuate's IK: from sample 2 on, the toolbox's C++ LM from 2 q(k-1) - q(k-2) gives the joint command to the bit;
+    before that, Arm.ik from the slave's joints; every command puts the toolbox's tool within 1e-9 of the commanded pose."""
+    from dualarm.coordination.estimator import MasterEndEstimator
+    from dualarm.sim import loop
+
+    sc = _short("paper", 120)
+    cell, a = _cell_and_model(sc)
+    ctrl = make_controller("dmc", cell, a)
+    sensor = LaserSensor(cell.sensor, cell.period_s, seed=sc.seed)
+    est = MasterEndEstimator.from_spec(sc.sensor, cell.period_s, sc.dmc.P)
+    pl, st, rc = loop.prepare(cell, "position", sensor, est)
+    y0 = loop.output_now(pl, st)
+    ctrl.reset(y0, y0)
+    arm, K = cell.slave, cell.samples
+    for k in range(K):
+        assert loop.observe(k, pl, st, rc) == loop.OK
+        st.u[:] = ctrl.step(st.y.copy(), st.ref.copy())
+        q_before = st.q_s.copy()
+        assert loop.actuate(k, pl, st, rc) == loop.OK
+        T = st.T_cmd.copy()
+        if k >= 2:
+            want, ok, _res = arm._ik_lm(T, 2.0 * rc.q_s_cmd[k - 1] - rc.q_s_cmd[k - 2], 60, 0.5 * 1e-9**2)
+            assert ok
+        else:
+            want = arm.ik(T, q_before)
+        assert np.array_equal(rc.q_s_cmd[k], want), k
+        np.testing.assert_allclose(arm.fk(rc.q_s_cmd[k]), T, atol=2e-9, rtol=0)
+    assert st.ik_hist.tolist() == [K, K - 2]  # solved every sample, all but the first two from the warm seed

@@ -79,8 +79,12 @@ def test_seam_circle_matches_its_golden_file(check_golden):
 def test_golden_walk_holds_lists_element_by_element_to_the_band():
     """Lists in the metrics (the supervisor's faults: tables of floats) are held to the band element by element,
     not to exact equality; out of the band, a different length or a different discrete value is a difference."""
-    from conftest import _walk
+    import importlib.util
 
+    spec = importlib.util.spec_from_file_location("sim_conftest", Path(__file__).with_name("conftest.py"))  # this folder's, by path
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    _walk = mod._walk
     band = {"rel": 1e-9, "abs": 1e-12}
     golden = [{"kind": "blackout", "worst_error_mm": 0.17618883939558824}, 0.5]
     diffs: list = []

@@ -17,7 +17,7 @@ from numba import njit, types
 from dualarm._jitcache import drop_stale
 from dualarm.robot._kin_fk import _n_joints, fk_into, jacob0_into
 
-__all__ = ["angle_axis_into", "ik_lm_chan", "arm_ik_into", "arm_ik_from_into", "arm_ik_ws", "ik_work_size"]
+__all__ = ["angle_axis_into", "ik_lm_chan", "arm_ik_into", "arm_ik_from_into", "arm_ik_warm_ws", "arm_ik_ws", "ik_work_size"]
 
 _PI = 3.14159265358979323846264338327950288  # the C++ PI (== math.pi)
 _PI_X2 = 6.283185307179586  # the C++ PI_x2
@@ -436,6 +436,24 @@ def arm_ik_ws(consts, jtype, qlim, T, q0, T0, have_T0, tol_m, max_iterations, ou
     if not ok:
         ok, res, _it = _ik_lm_chan_ws(consts, jtype, qlim, T, q1, 4 * max_iterations, tol_E, 1.0, out_q, T, False, work, piv)
     return ok, res
+
+
+@_jit
+def arm_ik_warm_ws(consts, jtype, qlim, T, seed, have_seed, q0, T0, have_T0, tol_m, max_iterations, out_q, work, piv):
+    """The IK from a warm ``seed`` (n,) first: one search of ``max_iterations`` (:func:`ik_lm_chan`'s, the toolbox's
+    iterations and acceptance: converged to ``tol_m`` and within the limits); without ``have_seed``, or if that search
+    fails, :func:`arm_ik_ws` from ``q0`` (``T0``, ``have_T0`` as there).  Returns ``(ok, residual, warm)``, ``warm``
+    True when the seed's search gave the answer.  A seed near the answer (the closed loop's extrapolation of its last
+    two solutions, ~1e-6 rad away) converges in 2 evaluations where the slave's joints take 3-4; the answer is another
+    point within ``tol_m`` of T than :func:`arm_ik_ws`'s.  With a seed, ``q0`` must not be ``out_q`` (a failed search
+    overwrites it)."""
+    if have_seed:
+        tol_E = 0.5 * _c_pow(tol_m, 2.0 + 0.0 * tol_m)
+        ok, res, _it = _ik_lm_chan_ws(consts, jtype, qlim, T, seed, max_iterations, tol_E, 1.0, out_q, T, False, work, piv)
+        if ok:
+            return True, res, True
+    ok, res = arm_ik_ws(consts, jtype, qlim, T, q0, T0, have_T0, tol_m, max_iterations, out_q, work, piv)
+    return ok, res, False
 
 
 # the kernels above call the FK and Jacobian kernels of another file: a change there must recompile them

@@ -67,7 +67,7 @@ from dualarm.coordination.supervisor import (  # noqa: F401 - the supervisor reg
     brake_step, deliver_newest, enter_stop, hold_forecast_into, screen_frame, supervise, supervisor_settings, supervisor_state,
 )
 from dualarm.robot._command_check import CHECK_OK, command_check
-from dualarm.robot._kin_ik import arm_ik_ws
+from dualarm.robot._kin_ik import arm_ik_warm_ws
 from dualarm.robot._kin_kernels import fk_into
 from dualarm.plant._mj_kernel import arm_period
 from dualarm.robot.servo import servo_period
@@ -254,12 +254,24 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
     if supervised and st.sup[S_STATE] == PROTECTIVE_STOP:
         return _brake(k, pl, st, rc)
     # ---- end of the supervisor region
-    # the IK starts at the slave's joints: their tool pose is the measurement's (observe's st.T_st) if they are still the recorded ones
+    # the IK starts from the last two solutions' extrapolation, 2 q(k-1) - q(k-2) (2 evaluations where the slave's joints take
+    # 3-4), once two samples in a row were solved; without them, or if that fails, at the slave's joints: their tool pose is
+    # the measurement's (observe's st.T_st) if they are still the recorded ones
     q_rec = rc.q_s[k]
     same = True
     for c in range(q_s.shape[0]):
         same &= q_s[c] == q_rec[c]
-    ok, res = arm_ik_ws(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, q_s, st.T_st, same, IK_TOL, IK_ITERATIONS, q_new, st.ik_work, st.ik_piv)
+    prev, seed, hist = st.ik_prev, st.ik_seed, st.ik_hist
+    for c in range(q_s.shape[0]):
+        seed[c] = 2.0 * prev[0, c] - prev[1, c]
+    ok, res, warm = arm_ik_warm_ws(pl.s_consts, pl.s_jtype, pl.s_qlim, T_cmd, seed, hist[0] >= 2, q_s, st.T_st, same, IK_TOL, IK_ITERATIONS,
+                                   q_new, st.ik_work, st.ik_piv)
+    if ok:
+        hist[0] += 1
+        hist[1] += warm
+        for c in range(q_s.shape[0]):
+            prev[1, c] = prev[0, c]
+            prev[0, c] = q_new[c]
     if not ok and supervised:  # supervisor region: an unreachable command stops the slave for good
         enter_stop(st.sup, R_IK, -1, res)
         return _brake(k, pl, st, rc)
@@ -298,6 +310,7 @@ def actuate(k, pl, st, rc):  # pragma: no cover - compiled
 def _brake(k, pl, st, rc):  # pragma: no cover - compiled
     """Supervisor region: the slave decelerates to rest (:func:`~dualarm.coordination.supervisor.brake_step`), the master goes on."""
     q_s = st.q_s
+    st.ik_hist[0] = 0  # the IK's warm start begins again after the slave was braked
     brake_step(st.sup, q_s, st.qd_s, pl.amax, pl.s_qlim, pl.cfg_f[0])
     _copy_rows(q_s, rc.q_s_cmd[k])
     if pl.cfg_i[5] != 0:  # the physics plant: the braked posture is the slave's set-point

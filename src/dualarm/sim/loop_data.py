@@ -85,6 +85,9 @@ State = namedtuple(
         # and (n, 3, 3) orientation, whether the frame of a sample is one (n,); (1, ...) when the laser's instants are all samples
         "acq_Ts", "acq_plan", "acq_R", "acq_off",
         "ik_work", "ik_piv",  # the slave IK's scratch (robot._kin_ik.arm_ik_ws): floats (ik_work_size(6),), pivots (6,) int64
+        # the IK's warm start: the last two solutions (2, 6) rad (row 0 the last), the seed (6,) (scratch), int64 [samples solved
+        # in a row (0 after a brake), samples whose answer came from the warm seed]
+        "ik_prev", "ik_seed", "ik_hist",
     ],
 )
 #: what a run keeps, one row per sample 0..K (step_time: 0..K-1)
@@ -249,6 +252,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
         np.zeros((n if between else 1, 4, 4)), np.zeros((n if between else 1, 3)), np.zeros((n if between else 1, 3, 3)),
         np.zeros(n if between else 1, dtype=np.bool_),
         np.zeros(ik_work_size(6)), np.zeros(6, dtype=np.int64),
+        np.zeros((2, 6)), np.zeros(6), np.zeros(2, dtype=np.int64),
     )
     rc = Record(
         np.zeros((n, 3)), np.zeros((n, 3)), np.full((n, ny), np.nan), np.zeros((n, ny)), np.zeros((n, 3)), np.zeros((n, 3)),

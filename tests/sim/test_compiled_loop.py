@@ -418,3 +418,26 @@ def test_the_slave_ik_starts_from_the_extrapolation_of_its_last_two_solutions():
         assert np.array_equal(rc.q_s_cmd[k], want), k
         np.testing.assert_allclose(arm.fk(rc.q_s_cmd[k]), T, atol=2e-9, rtol=0)
     assert st.ik_hist.tolist() == [K, K - 2]  # solved every sample, all but the first two from the warm seed
+
+
+def test_log_left_rows_is_mul3_then_log_to_the_bit():
+    """log_left_rows_into (the pose reference's horizon) gives mul3_into then log_so3_into's numbers bit for bit, near pi,
+    at the identity (signed zeros) and in between, and scipy's rotation vectors to 1e-12."""
+    from dualarm.coordination.frames import log_left_rows_into, mul3_into
+
+    rng = np.random.default_rng(3)
+    angles = np.r_[0.0, 1e-9, rng.uniform(0, 3.1, 20), math.pi - 2e-3, math.pi - 1e-4]
+    ax = rng.normal(size=(angles.size, 3))
+    Q = Rotation.from_rotvec(angles[:, None] * ax / np.linalg.norm(ax, axis=1)[:, None]).as_matrix()
+    Q[2] = np.eye(3)  # the first row used: with D = I, a product of exact zeros
+    for D in (np.eye(3), Rotation.from_rotvec([0.01, -0.02, 0.005]).as_matrix(), Rotation.from_rotvec([0.0, 0.0, 3.0]).as_matrix()):
+        out = np.full((angles.size - 2, 6), np.nan)
+        log_left_rows_into(D, Q, 2, out, 3)
+        R, v = np.empty((3, 3)), np.empty(3)
+        for i in range(out.shape[0]):
+            mul3_into(D, Q[2 + i], R)
+            log_so3_into(R, v)
+            assert out[i, 3:].tobytes() == v.tobytes(), i  # bit for bit, signs of zeros too
+            if np.linalg.norm(v) < math.pi - 1e-6:
+                np.testing.assert_allclose(out[i, 3:], Rotation.from_matrix(D @ Q[2 + i]).as_rotvec(), atol=1e-12)
+        assert np.isnan(out[:, :3]).all()  # the other columns untouched

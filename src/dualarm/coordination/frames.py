@@ -145,33 +145,66 @@ def log_so3_into(R, out):  # pragma: no cover - compiled
     Closed form ``theta / (2 sin theta) * vee(R - R^T)``; within 1e-3 rad
     of pi, where it loses accuracy, the axis comes from the symmetric part
     and the angle from both parts (atan2): agrees with scipy's ``Rotation``
-    (the tests' reference) to ~1e-12 at every angle.
+    (the tests' reference) to ~1e-12 at every angle.  The arithmetic is
+    :func:`log_so3_of`'s (on the nine entries).
     """
-    vx, vy, vz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
-    c = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5))
+    out[0], out[1], out[2] = log_so3_of(R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2])
+
+
+@njit(cache=True, nogil=True)
+def log_so3_of(r00, r01, r02, r10, r11, r12, r20, r21, r22):  # pragma: no cover - compiled
+    """The rotation vector (rad) of R = [[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]] as a tuple: the one
+    implementation of :func:`log_so3_into`, on scalars, for a caller that forms R in registers."""
+    vx, vy, vz = r21 - r12, r02 - r20, r10 - r01
+    c = min(1.0, max(-1.0, (r00 + r11 + r22 - 1.0) * 0.5))
     th = math.acos(c)
     if th > math.pi - 1e-3:
         # R + R^T = 2 cos(th) I + 2 (1 - cos(th)) k k^T: the largest diagonal gives the best column
         omc = 1.0 - c
-        i = 0
-        if R[1, 1] > R[i, i]:
-            i = 1
-        if R[2, 2] > R[i, i]:
-            i = 2
-        kk = math.sqrt(max((R[i, i] - c) / omc, 0.0))
-        k0 = kk if i == 0 else (R[0, i] + R[i, 0]) / (2.0 * omc * kk)
-        k1 = kk if i == 1 else (R[1, i] + R[i, 1]) / (2.0 * omc * kk)
-        k2 = kk if i == 2 else (R[2, i] + R[i, 2]) / (2.0 * omc * kk)
+        i, rii = 0, r00
+        if r11 > rii:
+            i, rii = 1, r11
+        if r22 > rii:
+            i, rii = 2, r22
+        kk = math.sqrt(max((rii - c) / omc, 0.0))
+        d = 2.0 * omc * kk
+        if i == 0:
+            k0, k1, k2 = kk, (r10 + r01) / d, (r20 + r02) / d
+        elif i == 1:
+            k0, k1, k2 = (r01 + r10) / d, kk, (r21 + r12) / d
+        else:
+            k0, k1, k2 = (r02 + r20) / d, (r12 + r21) / d, kk
         n = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
         k0, k1, k2 = k0 / n, k1 / n, k2 / n
         if k0 * vx + k1 * vy + k2 * vz < 0.0:  # the skew part carries the sign (2 sin(th) k)
             k0, k1, k2 = -k0, -k1, -k2
         s = 0.5 * (k0 * vx + k1 * vy + k2 * vz)
         th = math.atan2(s, c)
-        out[0], out[1], out[2] = th * k0, th * k1, th * k2
-        return
+        return th * k0, th * k1, th * k2
     f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
-    out[0], out[1], out[2] = f * vx, f * vy, f * vz
+    return f * vx, f * vy, f * vz
+
+
+@njit(cache=True, nogil=True)
+def log_left_rows_into(D, Q, k0, out, o):  # pragma: no cover - compiled
+    """out[i, o:o+3] = the rotation vector (rad) of D @ Q[k0 + i] for every row i of ``out``: D (3, 3), Q (m, 3, 3).
+
+    The same numbers as :func:`mul3_into` then :func:`log_so3_into` (the products summed in the same order),
+    with D's entries and each product in registers (the pose reference's horizon: 50 rotations a sample).
+    """
+    d00, d01, d02, d10, d11, d12, d20, d21, d22 = D[0, 0], D[0, 1], D[0, 2], D[1, 0], D[1, 1], D[1, 2], D[2, 0], D[2, 1], D[2, 2]
+    for i in range(out.shape[0]):
+        q = Q[k0 + i]
+        q00, q01, q02, q10, q11, q12, q20, q21, q22 = q[0, 0], q[0, 1], q[0, 2], q[1, 0], q[1, 1], q[1, 2], q[2, 0], q[2, 1], q[2, 2]
+        # as mul3_into: ((0 + a0 b0) + a1 b1) + a2 b2 (the 0 keeps its signed zeros)
+        x, y, z = log_so3_of(
+            ((0.0 + d00 * q00) + d01 * q10) + d02 * q20, ((0.0 + d00 * q01) + d01 * q11) + d02 * q21, ((0.0 + d00 * q02) + d01 * q12) + d02 * q22,
+            ((0.0 + d10 * q00) + d11 * q10) + d12 * q20, ((0.0 + d10 * q01) + d11 * q11) + d12 * q21, ((0.0 + d10 * q02) + d11 * q12) + d12 * q22,
+            ((0.0 + d20 * q00) + d21 * q10) + d22 * q20, ((0.0 + d20 * q01) + d21 * q11) + d22 * q21, ((0.0 + d20 * q02) + d21 * q12) + d22 * q22,
+        )
+        out[i, o] = x
+        out[i, o + 1] = y
+        out[i, o + 2] = z
 
 
 @njit(cache=True, nogil=True)
@@ -255,4 +288,4 @@ class FrameChain:
         return np.asarray(T_w_st) @ inv(self.T_me_st)
 
 
-__all__ = ["FrameChain", "exp_so3", "exp_so3_into", "inv", "is_rigid", "log_so3", "log_so3_into", "rotation_angle", "rotation_error", "rpy", "transform"]
+__all__ = ["FrameChain", "exp_so3", "exp_so3_into", "inv", "is_rigid", "log_left_rows_into", "log_so3", "log_so3_into", "log_so3_of", "rotation_angle", "rotation_error", "rpy", "transform"]

@@ -60,7 +60,7 @@ from dualarm._jitcache import drop_stale
 from dualarm.control._kernels import dmc_ws_step
 from dualarm.control.pid import pid_step
 from dualarm.coordination.estimator import DEV, DEV_R, deviation_at_into, estimator_state, estimator_step
-from dualarm.coordination.frames import exp_so3_into, log_so3_into, mul3_into, mul3t_into, mul4_into, to_task_into
+from dualarm.coordination.frames import exp_so3_into, log_left_rows_into, log_so3_into, mul3_into, mul3t_into, mul4_into, to_task_into
 from dualarm.coordination.sensor import ACQUIRED, laser_frame
 from dualarm.coordination.supervisor import (  # noqa: F401 - the supervisor region (see observe, actuate); SUP_SIZE, supervisor_state as before
     C_LEAD, C_LOOK, C_MARGIN, C_MIN_W, F_NONE, F_REACQUIRED, F_USED, PROTECTIVE_STOP, R_CHECK0, R_IK, S_STATE, SUP_SIZE, TRACKING,
@@ -197,7 +197,6 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
         return OK
     # reference over the horizon: the deviation applied to the master plan, through T_me_st; for pose outputs the
     # orientation log(Rw^T dev_R R_st_plan R0^T Rw) = log((Rw^T dev_R Rw) Q_task): the deviation in task axes once (R_b)
-    Q_task = pl.Q_task
     if pose:
         mul3_into(dev_R, Tw, R_a)
         for r in range(3):
@@ -213,11 +212,8 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
             off = off_plan[kk, 0] * dev_R[c, 0] + off_plan[kk, 1] * dev_R[c, 1] + off_plan[kk, 2] * dev_R[c, 2]
             v3[c] = p_me_plan[kk, c] + v3[c] + off
         to_task_into(v3, Tw, ref[i], 0)
-        if pose:
-            mul3_into(R_b, Q_task[kk], R_a)
-            log_so3_into(R_a, v3)
-            for c in range(3):
-                ref[i, 3 + c] = v3[c]
+    if pose:
+        log_left_rows_into(R_b, pl.Q_task, k + 1, ref, 3)
     if stop:  # supervisor region: in a protective stop the controller is asked to stay where the slave is
         for i in range(P):
             for c in range(y.shape[0]):

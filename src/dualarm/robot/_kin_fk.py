@@ -18,8 +18,8 @@ _jit = njit(cache=True, nogil=True)
 
 # --------------------------------------------------------------------------- 4x4 helpers
 @_jit
-def _mul_const_right(C, M):
-    """C <- C @ M for homogeneous C, M (bottom rows [0 0 0 1]), Eigen's summation order."""
+def _rmul_const(u, M):
+    """U @ M for homogeneous U (the 12-tuple of its top three rows) and M (bottom rows [0 0 0 1]), Eigen's summation order."""
     m00 = M[0, 0]
     m01 = M[0, 1]
     m02 = M[0, 2]
@@ -32,15 +32,35 @@ def _mul_const_right(C, M):
     m21 = M[2, 1]
     m22 = M[2, 2]
     m23 = M[2, 3]
+    a0, a1, a2, a3, b0, b1, b2, b3, c0, c1, c2, c3 = u
+    return (
+        (a0 * m00 + a1 * m10) + a2 * m20, (a0 * m01 + a1 * m11) + a2 * m21, (a0 * m02 + a1 * m12) + a2 * m22,
+        ((a0 * m03 + a1 * m13) + a2 * m23) + a3,
+        (b0 * m00 + b1 * m10) + b2 * m20, (b0 * m01 + b1 * m11) + b2 * m21, (b0 * m02 + b1 * m12) + b2 * m22,
+        ((b0 * m03 + b1 * m13) + b2 * m23) + b3,
+        (c0 * m00 + c1 * m10) + c2 * m20, (c0 * m01 + c1 * m11) + c2 * m21, (c0 * m02 + c1 * m12) + c2 * m22,
+        ((c0 * m03 + c1 * m13) + c2 * m23) + c3,
+    )  # fmt: skip
+
+
+@_jit
+def _rows(C):
+    """The top three rows of a 4x4 C as a 12-tuple."""
+    return (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[1, 0], C[1, 1], C[1, 2], C[1, 3], C[2, 0], C[2, 1], C[2, 2], C[2, 3])
+
+
+@_jit
+def _set_rows(u, C):
+    """C's top three rows <- the 12-tuple u."""
     for i in range(3):
-        a0 = C[i, 0]
-        a1 = C[i, 1]
-        a2 = C[i, 2]
-        a3 = C[i, 3]
-        C[i, 0] = (a0 * m00 + a1 * m10) + a2 * m20
-        C[i, 1] = (a0 * m01 + a1 * m11) + a2 * m21
-        C[i, 2] = (a0 * m02 + a1 * m12) + a2 * m22
-        C[i, 3] = ((a0 * m03 + a1 * m13) + a2 * m23) + a3
+        for c in range(4):
+            C[i, c] = u[4 * i + c]
+
+
+@_jit
+def _mul_const_right(C, M):
+    """C <- C @ M for homogeneous C, M (bottom rows [0 0 0 1]), Eigen's summation order (:func:`_rmul_const`)."""
+    _set_rows(_rmul_const(_rows(C), M), C)
 
 
 @_jit
@@ -105,36 +125,34 @@ def _lmul_joint(code, v, u):
 
 
 @_jit
-def _mul_joint_right(C, code, v):
-    """C <- C @ E(code, v): the elementary transform of the toolbox's fknm (rx/ry/rz/tx/ty/tz)."""
+def _rmul_joint(u, code, v):
+    """U @ E(code, v), U as a 12-tuple: the elementary transform of the toolbox's fknm (rx/ry/rz/tx/ty/tz)."""
     if code & 8:
         v = -v
     axis = code & 7
+    a0, a1, a2, a3, b0, b1, b2, b3, c0, c1, c2, c3 = u
     if axis < 3:
         ct = math.cos(v)
         st = math.sin(v)
         if axis == 0:  # columns 1, 2
-            for i in range(3):
-                a1 = C[i, 1]
-                a2 = C[i, 2]
-                C[i, 1] = a1 * ct + a2 * st
-                C[i, 2] = a2 * ct - a1 * st
-        elif axis == 1:  # columns 0, 2
-            for i in range(3):
-                a0 = C[i, 0]
-                a2 = C[i, 2]
-                C[i, 0] = a0 * ct - a2 * st
-                C[i, 2] = a0 * st + a2 * ct
-        else:  # columns 0, 1
-            for i in range(3):
-                a0 = C[i, 0]
-                a1 = C[i, 1]
-                C[i, 0] = a0 * ct + a1 * st
-                C[i, 1] = a1 * ct - a0 * st
-    else:
-        k = axis - 3
-        for i in range(3):
-            C[i, 3] = C[i, k] * v + C[i, 3]
+            return (a0, a1 * ct + a2 * st, a2 * ct - a1 * st, a3, b0, b1 * ct + b2 * st, b2 * ct - b1 * st, b3,
+                    c0, c1 * ct + c2 * st, c2 * ct - c1 * st, c3)  # fmt: skip
+        if axis == 1:  # columns 0, 2
+            return (a0 * ct - a2 * st, a1, a0 * st + a2 * ct, a3, b0 * ct - b2 * st, b1, b0 * st + b2 * ct, b3,
+                    c0 * ct - c2 * st, c1, c0 * st + c2 * ct, c3)  # fmt: skip
+        return (a0 * ct + a1 * st, a1 * ct - a0 * st, a2, a3, b0 * ct + b1 * st, b1 * ct - b0 * st, b2, b3,
+                c0 * ct + c1 * st, c1 * ct - c0 * st, c2, c3)  # fmt: skip  (columns 0, 1)
+    if axis == 3:
+        return (a0, a1, a2, a0 * v + a3, b0, b1, b2, b0 * v + b3, c0, c1, c2, c0 * v + c3)
+    if axis == 4:
+        return (a0, a1, a2, a1 * v + a3, b0, b1, b2, b1 * v + b3, c0, c1, c2, c1 * v + c3)
+    return (a0, a1, a2, a2 * v + a3, b0, b1, b2, b2 * v + b3, c0, c1, c2, c2 * v + c3)
+
+
+@_jit
+def _mul_joint_right(C, code, v):
+    """C <- C @ E(code, v) (:func:`_rmul_joint`)."""
+    _set_rows(_rmul_joint(_rows(C), code, v), C)
 
 
 @_jit
@@ -159,14 +177,18 @@ def fk_into(consts, jtype, q, out):
     """out (4, 4) <- tool pose consts[0] @ E(jtype[0], q[0]) @ consts[1] @ ... @ consts[K]."""
     if q.shape[0] != _n_joints(jtype) or consts.shape[0] != jtype.shape[0] + 1:
         raise ValueError("fk_into: q or consts do not fit the joint table")
-    _copy44(consts[0], out)
+    # the product's top rows as a 12-tuple (in registers), the bottom row consts[0]'s ([0 0 0 1])
+    u = _rows(consts[0])
     j = 0
     for k in range(jtype.shape[0]):
         code = jtype[k]
         if code >= 0:
-            _mul_joint_right(out, code, q[j])
+            u = _rmul_joint(u, code, q[j])
             j += 1
-        _mul_const_right(out, consts[k + 1])
+        u = _rmul_const(u, consts[k + 1])
+    _set_rows(u, out)
+    for c in range(4):
+        out[3, c] = consts[0][3, c]
 
 
 @_jit

@@ -127,7 +127,7 @@ def versions() -> dict:
     return v
 
 
-def results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines=None, phys_lines=None) -> str:
+def results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines=None, phys_lines=None, kal_lines=None) -> str:
 
     md = [
         "# Benchmark: our DMC / QDMC against the usual tools",
@@ -180,6 +180,11 @@ def results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines=None, 
     ]
     if paper:
         md += ["## The paper scenario end to end", "", "```", *paper_lines(paper), "```", ""]
+    if kal_lines:
+        md += ["## The paper scenario with the Kalman bank (sensor.estimator = \"kalman\")", "",
+               "The fused loop: one controller's closed-loop run of `paper` in the fused engine, the cell and the step response built "
+               "once beforehand; beside it simulate() end to end (workers=1). The preset's own estimator (hold) interleaved with it.",
+               "", "```", *kal_lines, "```", ""]
     if phys_lines:
         md += ["## The paper scenario on the physics plant end to end (paper-dynamics)", "", "```", *phys_lines, "```", ""]
     md += ["## Notes", ""]

@@ -35,6 +35,7 @@ from threadpoolctl import threadpool_limits
 
 from equivalence import unconstrained_first_moves
 from harness import LABEL, close_loop, have, iteration_stats, quiet_stdout, stats
+from kalman_entry import kalman_lines, kalman_paper
 from limits_entry import joint_limit_entries, presets_end_to_end
 from paper_entry import paper_scenario
 from physics_entry import physics_lines, physics_plant
@@ -64,7 +65,7 @@ from problem import (
 from report import equivalence_lines, limits_lines, paper_lines, results_md, table, versions
 
 # ------------------------------------------------------------------ main
-ENTRIES = ["dmc", "textbook", "qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control", "paper", "limits", "physics"]
+ENTRIES = ["dmc", "textbook", "qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control", "paper", "kalman", "limits", "physics"]
 LIB = {"osqp": ["osqp"], "osqp-loose": ["osqp"], "cvxpy": ["cvxpy", "osqp"], "do-mpc": ["do_mpc", "casadi"], "python-control": ["control"], "daqp": ["daqp"], "daqp-model": ["daqp"]}
 CONSTRAINED = {"qdmc", "daqp", "daqp-model", "osqp", "osqp-loose", "cvxpy", "do-mpc", "python-control"}
 
@@ -114,6 +115,7 @@ def _main(args) -> int:
     names = list(args.only) if args.only else list(ENTRIES)
     if smoke and not args.only:
         names.remove("paper")
+        names.remove("kalman")  # paper with the Kalman bank, repeated: a benchmark, not a smoke test
         names.remove("limits")  # the joint-speed-limited QDMC on paper-orientation: minutes, not a smoke test
         names.remove("physics")  # paper-dynamics end to end, repeated: a benchmark, not a smoke test
         names.remove("python-control")  # 35 s a step
@@ -139,7 +141,7 @@ def _main(args) -> int:
     setup_s: dict = {}
     DMC(a, P, M, Q=Q_W, R=R_W).step(np.zeros(NAX), r[1 : 1 + P])  # warm-up (first LAPACK calls), so set-up times compare
     load_start = os.getloadavg()
-    for nm in [x for x in names if x not in ("paper", "limits", "physics")]:
+    for nm in [x for x in names if x not in ("paper", "kalman", "limits", "physics")]:
         t0 = time.perf_counter()
         ctrl = build(nm, a, r)
         setup_s[nm] = time.perf_counter() - t0
@@ -164,6 +166,7 @@ def _main(args) -> int:
                 rms_b = float(np.sqrt(np.mean(e_b**2)))
                 runs[nm]["vs_ours"] = {"max_du_diff": d, "rms": runs[nm]["rms"], "rms_ours_same_samples": rms_b, "rms_diff": abs(runs[nm]["rms"] - rms_b)}
     paper = paper_scenario() if "paper" in names else None
+    kalman = kalman_paper() if "kalman" in names else None
     lim = presets = None
     if "limits" in names:
         lim = joint_limit_entries(repeats=2 if smoke else 5, check_daqp=not smoke)
@@ -189,6 +192,10 @@ def _main(args) -> int:
     if paper:
         print()
         print("\n".join(paper_lines(paper)))
+    kal_lines = kalman_lines(kalman) if kalman else []
+    if kal_lines:
+        print()
+        print("\n".join(kal_lines))
     lim_lines = limits_lines(lim, presets) if lim else []
     if lim_lines:
         print()
@@ -211,9 +218,9 @@ def _main(args) -> int:
             "P": P, "M": M, "N": N_MODEL, "Q": Q_W, "R": R_W, "du_max": DU_MAX, "u_box": [U_MIN, U_MAX],
             "osqp_settings": OSQP_SETTINGS, "entries": names, "skipped": missing, "versions": vers,
             "load_average": {"start": list(load_start), "end": list(load_end)}, "cpus": os.cpu_count()}
-    out = {"meta": meta, "results": rows, "equivalence": eq, "paper_scenario": paper, "joint_speed_limits": lim, "constrained_presets": presets, "physics_plant": physics}
+    out = {"meta": meta, "results": rows, "equivalence": eq, "paper_scenario": paper, "paper_kalman": kalman, "joint_speed_limits": lim, "constrained_presets": presets, "physics_plant": physics}
     (HERE / "results.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
-    (HERE / "RESULTS.md").write_text(results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines, phys_lines) + "\n")
+    (HERE / "RESULTS.md").write_text(results_md(meta, lines, eq_lines, paper, missing, rows, eq, lim_lines, phys_lines, kal_lines) + "\n")
     print(f"\nwrote {HERE / 'results.json'} and {HERE / 'RESULTS.md'}")
     import sweep_bench  # the sweep entries: a section of their own in RESULTS.md (rerun on a full run, else kept)
 

@@ -306,3 +306,24 @@ def test_estimator_kinds_and_their_contradictions():
         MasterEndEstimator(kind="polynomial")
     with pytest.raises(AttributeError, match="model_weights"):
         MasterEndEstimator().model_weights
+
+
+def test_oscillator_tables_give_the_mixture_the_same_numbers_as_its_own_trig():
+    """At a whole number of samples the mixture takes each oscillator's cos/sin from its model's table: the same to the bit
+    as the trig it computes a hair off the grid (there to 1e-12), and the tables hold cos/sin(omega i T) exactly."""
+    est = bank(noise=2e-5, models=8)
+    rng = np.random.default_rng(4)
+    for k in range(300):
+        step(est, k, k, 2e-4 * np.sin(2 * np.pi * 3 * k * T) + 2e-5 * rng.standard_normal(3))
+    st, cfg = est.state, est._cfg
+    L = int(cfg[kb.C0 + kb.C_L])
+    for m in (0, 5):
+        tab = kb.table_offset(cfg, m)
+        w = cfg[kb.C0 + kb.C_OMEGA + m]
+        assert np.array_equal(st[tab : tab + L], [math.cos(w * (i * T)) for i in range(L)])
+        assert np.array_equal(st[tab + L : tab + 2 * L], [math.sin(w * (i * T)) for i in range(L)])
+    for i in (1, 26, L - 1):
+        for c in range(3):
+            on = kb.mixture_at(st, cfg, i * T, c)
+            off = kb.mixture_at(st, cfg, np.nextafter(i * T, 1.0), c)
+            np.testing.assert_allclose(on, off, rtol=1e-12, atol=1e-30)

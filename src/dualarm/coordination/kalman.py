@@ -116,7 +116,7 @@ from dualarm.coordination.kalman_model import (  # noqa: F401 - the bank's layou
     K_HEAD, K_J, K_J0, K_M, K_NOW, K_ON, K_SEED, K_T, K_TB, K_UPD, K_W1, K_W2, LOGW_FLOOR, MACT, MCS, MCT, MDT, MK,
     MLS, MP, MS, MSTEADY, MSZ, MW, NP, PEAK_RATIO, PEAK_SNR, R_FLOOR, SPECTRUM_TC, SPREAD, SS_TOL, WARMUP,
     WEIGHT_SKIP, _full_update, _layout, _omegas, _peak, _seed, _spectrum, _start_model, bank_settings, bank_state,
-    block_offsets, cache_offset, scratch_size,
+    block_offsets, cache_offset, scratch_size, table_offset,
 )
 
 
@@ -255,6 +255,13 @@ def mixture_all(st, cfg, tau):  # pragma: no cover - compiled
         st[mo + a] = 0.0
     wskip = cfg[C0 + C_WSKIP]
     qd, qo = cfg[C0 + C_QD], cfg[C0 + C_QO]
+    # tau a whole number of samples inside the trajectory: the oscillators' cos/sin are in the models' tables
+    L, T = int(cfg[C0 + C_L]), st[KB + K_T]
+    it = -1
+    if 0.0 <= tau < L * T:
+        i0 = round(tau / T)
+        if i0 < L and i0 * T == tau:
+            it = i0
     for m in range(M2):
         o = pb + MSZ * m
         if st[o + MACT] == 0.0:
@@ -264,10 +271,13 @@ def mixture_all(st, cfg, tau):  # pragma: no cover - compiled
             continue
         n, wa, wbb = _omegas(st, cfg, m)
         h0, h1, h2, h3, h4, h5 = 1.0, tau, 1.0, 0.0, 0.0, 0.0
-        if tau != 0.0:
+        if it >= 0:  # the same numbers from the model's table
+            tab = table_offset(cfg, m)
+            h2, h3, h4, h5 = st[tab + it], st[tab + L + it], st[tab + 2 * L + it], st[tab + 3 * L + it]
+        else:
             h2, h3 = math.cos(wa * tau), math.sin(wa * tau)
-        if n == 6:
-            h4, h5 = (1.0, 0.0) if tau == 0.0 else (math.cos(wbb * tau), math.sin(wbb * tau))
+            if n == 6:
+                h4, h5 = math.cos(wbb * tau), math.sin(wbb * tau)
         h = (h0, h1, h2, h3, h4, h5)
         s = 0.0
         for r in range(n):

@@ -67,15 +67,16 @@ def block_offsets(M: int, L: int) -> tuple[int, int, int, int, int, int]:
     (3 x M complex), trajectory (L x 3); and the size.
 
     Between the spectrum and the trajectory, the past forecasts (L x 4: the
-    sample forecast, the mean per axis) and :func:`scratch_size`
-    floats of workspace (the kernels allocate nothing).
+    sample forecast, the mean per axis), :func:`scratch_size`
+    floats of workspace (the kernels allocate nothing) and the models'
+    oscillator tables (:func:`table_offset`).
     """
     MT = M + NP
     pb = KB + K_HEAD
     xb = pb + MSZ * MT
     wb = xb + 18 * MT
     sp = wb + 3 * MT
-    tb = sp + 6 * M + 4 * L + scratch_size(M)
+    tb = sp + 6 * M + 4 * L + scratch_size(M) + 4 * L * MT
     return pb, xb, wb, sp, tb, tb + 3 * L
 
 
@@ -96,6 +97,14 @@ def cache_offset(cfg):  # pragma: no cover - compiled
     """Offset of the weights' cache in the workspace: 1 while the weights there are those of the last update (bank_update clears it)."""
     M = int(cfg[C0 + C_M])
     return _layout(cfg)[4] + 96 + 4 * (M + 2 * NP)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def table_offset(cfg, m):  # pragma: no cover - compiled
+    """Offset of model m's oscillator table, 4 L floats: cos and sin of its first oscillator's angle i omega T at the
+    trajectory's samples i = 0 .. L - 1, then its second's (a one-oscillator model's second is cos 0, sin 0)."""
+    M, L = int(cfg[C0 + C_M]), int(cfg[C0 + C_L])
+    return cache_offset(cfg) + 7 + 3 * (M + NP) + 4 * L * m
 
 
 def bank_settings(freqs_hz, noise_std_m: float, q_drift: float, q_osc: float, horizon: int, every: int,
@@ -151,6 +160,12 @@ def _start_model(st, cfg, o, n, wa, wb):  # pragma: no cover - compiled
     st[o + MCT + 1] = math.sin(wa * T)
     st[o + MCT + 2] = math.cos(wb * T)
     st[o + MCT + 3] = math.sin(wb * T)
+    L = int(cfg[C0 + C_L])
+    tab = table_offset(cfg, (o - KB - K_HEAD) // MSZ)
+    for i in range(L):
+        t = i * T
+        st[tab + i], st[tab + L + i] = math.cos(wa * t), math.sin(wa * t)
+        st[tab + 2 * L + i], st[tab + 3 * L + i] = math.cos(wb * t), math.sin(wb * t)
 
 
 @njit(cache=True, nogil=True)

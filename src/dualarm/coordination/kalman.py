@@ -355,13 +355,26 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
                 st[qs + nq] = st[o + MCT + 2 * k + 1]
                 nq += 1
         for i in range(L):
-            acc = pbar + vbar * (tau0 + i * T)
-            for q in range(nq):
-                a, b = st[qa + q], st[qb + q]
-                acc += a
-                st[qa + q] = st[qc + q] * a + st[qs + q] * b
-                st[qb + q] = -st[qs + q] * a + st[qc + q] * b
-            st[tb + 3 * i + c] = acc
+            st[tb + 3 * i + c] = pbar + vbar * (tau0 + i * T)
+        # the oscillators four at a time in registers, each turned once a sample and added in their order (a missing
+        # fourth adds zeros)
+        for q in range(0, nq, 4):
+            a0, b0, c0, s0 = st[qa + q], st[qb + q], st[qc + q], st[qs + q]
+            a1 = b1 = a2 = b2 = a3 = b3 = 0.0
+            c1 = c2 = c3 = 1.0
+            s1 = s2 = s3 = 0.0
+            if q + 1 < nq:
+                a1, b1, c1, s1 = st[qa + q + 1], st[qb + q + 1], st[qc + q + 1], st[qs + q + 1]
+            if q + 2 < nq:
+                a2, b2, c2, s2 = st[qa + q + 2], st[qb + q + 2], st[qc + q + 2], st[qs + q + 2]
+            if q + 3 < nq:
+                a3, b3, c3, s3 = st[qa + q + 3], st[qb + q + 3], st[qc + q + 3], st[qs + q + 3]
+            for i in range(L):
+                st[tb + 3 * i + c] = st[tb + 3 * i + c] + a0 + a1 + a2 + a3
+                a0, b0 = c0 * a0 + s0 * b0, -s0 * a0 + c0 * b0
+                a1, b1 = c1 * a1 + s1 * b1, -s1 * a1 + c1 * b1
+                a2, b2 = c2 * a2 + s2 * b2, -s2 * a2 + c2 * b2
+                a3, b3 = c3 * a3 + s3 * b3, -s3 * a3 + c3 * b3
         # the variance at the trajectory's ends and middle, a parabola in the sample between them
         va, vm, vb = va3[c], vm3[c], vb3[c]
         v1, v2 = 4.0 * vm - 3.0 * va - vb, 2.0 * (va + vb - 2.0 * vm)

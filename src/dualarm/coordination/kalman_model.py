@@ -208,6 +208,52 @@ def _full_update4(st, cfg, o, dt, ca, sa, cb, sb):  # pragma: no cover - compile
 
 
 @njit(cache=True, nogil=True)
+def _full_update6(st, cfg, o, dt, ca, sa, cb, sb):  # pragma: no cover - compiled
+    """:func:`_full_update` of a two-oscillator model (6 states), in registers: the same operations in the same order
+    (the products by F's ones and zeros left out are exact), so the same numbers to the bit."""
+    P00, P01, P02, P03, P04, P05 = st[o + 0], st[o + 1], st[o + 2], st[o + 3], st[o + 4], st[o + 5]
+    P10, P11, P12, P13, P14, P15 = st[o + 6], st[o + 7], st[o + 8], st[o + 9], st[o + 10], st[o + 11]
+    P20, P21, P22, P23, P24, P25 = st[o + 12], st[o + 13], st[o + 14], st[o + 15], st[o + 16], st[o + 17]
+    P30, P31, P32, P33, P34, P35 = st[o + 18], st[o + 19], st[o + 20], st[o + 21], st[o + 22], st[o + 23]
+    P40, P41, P42, P43, P44, P45 = st[o + 24], st[o + 25], st[o + 26], st[o + 27], st[o + 28], st[o + 29]
+    P50, P51, P52, P53, P54, P55 = st[o + 30], st[o + 31], st[o + 32], st[o + 33], st[o + 34], st[o + 35]
+    A00, A01, A02, A03, A04, A05 = P00 + dt * P10, P01 + dt * P11, P02 + dt * P12, P03 + dt * P13, P04 + dt * P14, P05 + dt * P15
+    A10, A11, A12, A13, A14, A15 = P10, P11, P12, P13, P14, P15
+    A20, A21, A22, A23, A24, A25 = ca * P20 + sa * P30, ca * P21 + sa * P31, ca * P22 + sa * P32, ca * P23 + sa * P33, ca * P24 + sa * P34, ca * P25 + sa * P35
+    A30, A31, A32, A33, A34, A35 = -sa * P20 + ca * P30, -sa * P21 + ca * P31, -sa * P22 + ca * P32, -sa * P23 + ca * P33, -sa * P24 + ca * P34, -sa * P25 + ca * P35
+    A40, A41, A42, A43, A44, A45 = cb * P40 + sb * P50, cb * P41 + sb * P51, cb * P42 + sb * P52, cb * P43 + sb * P53, cb * P44 + sb * P54, cb * P45 + sb * P55
+    A50, A51, A52, A53, A54, A55 = -sb * P40 + cb * P50, -sb * P41 + cb * P51, -sb * P42 + cb * P52, -sb * P43 + cb * P53, -sb * P44 + cb * P54, -sb * P45 + cb * P55
+    qd, qo = cfg[C0 + C_QD], cfg[C0 + C_QO]
+    P00, P01, P02, P03, P04, P05 = A00 + A01 * dt + qd * dt * dt * dt / 3.0, A01 + qd * dt * dt / 2.0, A02 * ca + A03 * sa, A02 * -sa + A03 * ca, A04 * cb + A05 * sb, A04 * -sb + A05 * cb
+    P10, P11, P12, P13, P14, P15 = A10 + A11 * dt + qd * dt * dt / 2.0, A11 + qd * dt, A12 * ca + A13 * sa, A12 * -sa + A13 * ca, A14 * cb + A15 * sb, A14 * -sb + A15 * cb
+    P20, P21, P22, P23, P24, P25 = A20 + A21 * dt, A21, A22 * ca + A23 * sa + qo * dt, A22 * -sa + A23 * ca, A24 * cb + A25 * sb, A24 * -sb + A25 * cb
+    P30, P31, P32, P33, P34, P35 = A30 + A31 * dt, A31, A32 * ca + A33 * sa, A32 * -sa + A33 * ca + qo * dt, A34 * cb + A35 * sb, A34 * -sb + A35 * cb
+    P40, P41, P42, P43, P44, P45 = A40 + A41 * dt, A41, A42 * ca + A43 * sa, A42 * -sa + A43 * ca, A44 * cb + A45 * sb + qo * dt, A44 * -sb + A45 * cb
+    P50, P51, P52, P53, P54, P55 = A50 + A51 * dt, A51, A52 * ca + A53 * sa, A52 * -sa + A53 * ca, A54 * cb + A55 * sb, A54 * -sb + A55 * cb + qo * dt
+    # H = [1, 0, 1, 0, 1, 0]
+    h0, h1, h2, h3, h4, h5 = P00 + P02 + P04, P10 + P12 + P14, P20 + P22 + P24, P30 + P32 + P34, P40 + P42 + P44, P50 + P52 + P54
+    S = cfg[C0 + C_R] + h0 + h2 + h4
+    tol = cfg[C0 + C_SSTOL]
+    steady = tol > 0.0 and dt == st[o + MDT] and abs(S - st[o + MS]) <= tol * S
+    k0, k1, k2, k3, k4, k5 = h0 / S, h1 / S, h2 / S, h3 / S, h4 / S, h5 / S
+    for r, kr in enumerate((k0, k1, k2, k3, k4, k5)):
+        if abs(kr - st[o + MK + r]) > tol * abs(kr):
+            steady = False
+        st[o + MK + r] = kr
+    st[o + 0], st[o + 1], st[o + 2], st[o + 3], st[o + 4], st[o + 5] = P00 - k0 * h0, P01 - k0 * h1, P02 - k0 * h2, P03 - k0 * h3, P04 - k0 * h4, P05 - k0 * h5
+    st[o + 6], st[o + 7], st[o + 8], st[o + 9], st[o + 10], st[o + 11] = P10 - k1 * h0, P11 - k1 * h1, P12 - k1 * h2, P13 - k1 * h3, P14 - k1 * h4, P15 - k1 * h5
+    st[o + 12], st[o + 13], st[o + 14], st[o + 15], st[o + 16], st[o + 17] = P20 - k2 * h0, P21 - k2 * h1, P22 - k2 * h2, P23 - k2 * h3, P24 - k2 * h4, P25 - k2 * h5
+    st[o + 18], st[o + 19], st[o + 20], st[o + 21], st[o + 22], st[o + 23] = P30 - k3 * h0, P31 - k3 * h1, P32 - k3 * h2, P33 - k3 * h3, P34 - k3 * h4, P35 - k3 * h5
+    st[o + 24], st[o + 25], st[o + 26], st[o + 27], st[o + 28], st[o + 29] = P40 - k4 * h0, P41 - k4 * h1, P42 - k4 * h2, P43 - k4 * h3, P44 - k4 * h4, P45 - k4 * h5
+    st[o + 30], st[o + 31], st[o + 32], st[o + 33], st[o + 34], st[o + 35] = P50 - k5 * h0, P51 - k5 * h1, P52 - k5 * h2, P53 - k5 * h3, P54 - k5 * h4, P55 - k5 * h5
+    st[o + MS] = S
+    st[o + MLS] = math.log(S)
+    st[o + MSTEADY] = 1.0 if steady else 0.0
+    st[o + MDT] = dt
+    st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3] = ca, sa, cb, sb
+
+
+@njit(cache=True, nogil=True)
 def _full_update(st, cfg, o, n, dt, wa, wb, sc):  # pragma: no cover - compiled
     """Model block at ``o``: P = F P F' + Q, gain, S, P = P - K H P; steady when P moved less than the tolerance at an unchanged dt."""
     fa, fb, A, ph = sc, sc + 6, sc + 12, sc + 84
@@ -217,6 +263,9 @@ def _full_update(st, cfg, o, n, dt, wa, wb, sc):  # pragma: no cover - compiled
         ca, sa, cb, sb = math.cos(wa * dt), math.sin(wa * dt), math.cos(wb * dt), math.sin(wb * dt)
     if n == 4:
         _full_update4(st, cfg, o, dt, ca, sa, cb, sb)
+        return
+    if n == 6:
+        _full_update6(st, cfg, o, dt, ca, sa, cb, sb)
         return
     st[fa], st[fb], st[fa + 1], st[fb + 1] = 1.0, dt, 0.0, 1.0
     st[fa + 2], st[fb + 2], st[fa + 3], st[fb + 3] = ca, sa, -sa, ca

@@ -369,6 +369,29 @@ def test_kin_table_is_built_once_per_ets_and_each_call_gets_copies():
     assert kk.kin_table(arm)[1].tolist() != flip[1].tolist()
 
 
+def test_kin_table_is_built_anew_when_the_joint_limits_change_in_place(monkeypatch):
+    from dualarm.robot import _kin_tables as kt
+
+    builds = []
+    real = kt._build_table
+    monkeypatch.setattr(kt, "_build_table", lambda *a: builds.append(a) or real(*a))
+    base = BASE.copy()
+    base[:3, 3] += [0.0123, -0.0456, 0.0789]  # a placement no other test uses: an ETS of its own (arms of one placement share one)
+    arm = _arm("custom", base=base)
+    first = kk.kin_table(arm)
+    kk.kin_table(arm)
+    assert len(builds) == 1  # the second call from the cache
+    qlim = arm._ets.qlim.copy()
+    try:
+        arm._ets.qlim = qlim * 0.5
+        halved = kk.kin_table(arm)
+    finally:
+        arm._ets.qlim = qlim
+    assert len(builds) == 2
+    np.testing.assert_array_equal(halved[2], first[2] * 0.5)
+    np.testing.assert_array_equal(halved[0], first[0])
+
+
 def test_arm_ik_warm_ws_is_the_toolbox_solver_from_the_seed_then_arm_ik():
     """The warm-started IK: with a seed, the toolbox's C++ LM from that seed (bit for bit: q, residual), accepted when it
     converges within the limits; without one, or when that search fails (a NaN seed), Arm.ik from q0 to the bit."""
@@ -397,3 +420,31 @@ def test_arm_ik_warm_ws_is_the_toolbox_solver_from_the_seed_then_arm_ik():
                 q_c = np.full(6, np.nan)
                 ok, _res, warm = arm_ik_warm_ws(*table, T, s, has, q0, T0, True, 1e-9, 60, q_c, work, piv)
                 assert ok and not warm and np.array_equal(q_c, want), (name, k, has)
+
+
+def test_arm_ik_warm_search_is_capped_then_arm_ik_takes_over():
+    """A seed far from the answer: the warm search gets WARM_ITERATIONS iterations (the toolbox's LM from the seed with
+    that limit, to the bit, when it converges), otherwise Arm.ik from q0 answers; at least one case needs more than the cap."""
+    from dualarm.robot._kin_ik import WARM_ITERATIONS
+
+    rng = np.random.default_rng(5)
+    work, piv = np.empty(ik_work_size(6)), np.empty(6, dtype=np.int64)
+    arm = _arm("Puma560")
+    table = kk.kin_table(arm, exact=True)
+    lo, hi = arm.qlim
+    tol_E = 0.5 * 1e-9**2
+    capped = 0
+    for k in range(12):
+        q0 = lo + (hi - lo) * rng.uniform(0.3, 0.7, 6)
+        T = arm.fk(q0 + rng.normal(0, 0.02, 6))
+        seed = q0 + rng.normal(0, 0.4, 6)  # far: the loop's extrapolation after a jump
+        T0 = np.empty((4, 4))
+        kk.fk_into(table[0], table[1], q0, T0)
+        q_w = np.full(6, np.nan)
+        ok, _res, warm = arm_ik_warm_ws(*table, T, seed, True, q0, T0, True, 1e-9, 60, q_w, work, piv)
+        q_cap, ok_cap, _ = arm._ik_lm(T, seed, WARM_ITERATIONS, tol_E)
+        _q60, ok_60, _ = arm._ik_lm(T, seed, 60, tol_E)
+        assert ok and warm == ok_cap, k
+        assert np.array_equal(q_w, q_cap if ok_cap else arm.ik(T, q0)), k
+        capped += ok_60 and not ok_cap
+    assert capped >= 1

@@ -79,3 +79,22 @@ def test_the_masters_feedforward_is_computed_once_per_plan_and_each_call_gets_a_
     np.testing.assert_array_equal(other.master_feedforward(), _feedforward(q, 5.0, s.damping, T))
     shifted = dataclasses.replace(cell, q_master_plan=q + 0.01)
     np.testing.assert_array_equal(shifted.master_feedforward(), _feedforward(q + 0.01, s.natural_frequency_hz, s.damping, T))
+
+
+def test_the_masters_feedforward_is_computed_once_and_anew_for_a_plan_changed_in_place(monkeypatch):
+    import dataclasses
+
+    from dualarm.sim import cell as cell_mod
+
+    calls = []
+    real = cell_mod._feedforward
+    monkeypatch.setattr(cell_mod, "_feedforward", lambda *a: calls.append(1) or real(*a))
+    cached, _ = cell_for(load_scenario("paper").with_overrides(SHORT))
+    cell = dataclasses.replace(cached, q_master_plan=cached.q_master_plan.copy())  # the cache's cell stays as it is
+    first = cell.master_feedforward()
+    np.testing.assert_array_equal(cell.master_feedforward(), first)
+    assert len(calls) == 1
+    cell.q_master_plan[50:] += 0.05
+    s = cell.scenario.servo
+    np.testing.assert_array_equal(cell.master_feedforward(), real(cell.q_master_plan, s.natural_frequency_hz, s.damping, cell.period_s))
+    assert len(calls) == 2

@@ -46,12 +46,16 @@ def _runs_equal(serial, threaded) -> None:
 class _Threads:
     """Which thread ran each closed loop (run_loop wrapped)."""
 
-    def __init__(self, monkeypatch):
+    def __init__(self, monkeypatch, meet: int = 0):
+        """``meet`` > 0: that many runs in the pool's threads wait for each other before their loops, so they overlap."""
         self.by_name: dict[str, str] = {}
         real = closed_loop.run_loop
+        barrier = threading.Barrier(meet) if meet else None
 
         def spy(cell, controller, name, *a, **kw):
             self.by_name[name] = threading.current_thread().name
+            if barrier is not None and self.by_name[name].startswith("dualarm-run"):
+                barrier.wait(timeout=120)  # broken (the test fails) unless all of them are running at once
             return real(cell, controller, name, *a, **kw)
 
         monkeypatch.setattr(closed_loop, "run_loop", spy)
@@ -72,7 +76,7 @@ def test_threads_give_the_serial_runs_bit_for_bit(preset, monkeypatch):
     """DMC, QDMC (joint-speed limits, pose and position) and PID, kinematic and physics plant: every recorded array and metric."""
     sc = load_scenario(preset).with_overrides(SHORT)
     serial = simulate(sc, workers=1)
-    seen = _Threads(monkeypatch)
+    seen = _Threads(monkeypatch, meet=len(sc.run.controllers))
     threaded = simulate(sc, workers=len(sc.run.controllers))
     _runs_equal(serial, threaded)
     # they did run in the pool's threads, not here

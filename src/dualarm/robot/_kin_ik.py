@@ -438,18 +438,23 @@ def arm_ik_ws(consts, jtype, qlim, T, q0, T0, have_T0, tol_m, max_iterations, ou
     return ok, res
 
 
+#: iterations of the warm search at most: a seed ~1e-6 rad from the answer converges in 1-2; one that has not in
+#: this many will not soon, and the search from ``q0`` follows, so the worst case stays near the cold IK's
+WARM_ITERATIONS = 8
+
+
 @_jit
 def arm_ik_warm_ws(consts, jtype, qlim, T, seed, have_seed, q0, T0, have_T0, tol_m, max_iterations, out_q, work, piv):
-    """The IK from a warm ``seed`` (n,) first: one search of ``max_iterations`` (:func:`ik_lm_chan`'s, the toolbox's
-    iterations and acceptance: converged to ``tol_m`` and within the limits); without ``have_seed``, or if that search
-    fails, :func:`arm_ik_ws` from ``q0`` (``T0``, ``have_T0`` as there).  Returns ``(ok, residual, warm)``, ``warm``
-    True when the seed's search gave the answer.  A seed near the answer (the closed loop's extrapolation of its last
+    """The IK from a warm ``seed`` (n,) first: one search of at most :data:`WARM_ITERATIONS` (and ``max_iterations``)
+    iterations (:func:`ik_lm_chan`'s, the toolbox's acceptance: converged to ``tol_m`` and within the limits); without
+    ``have_seed``, or if that search fails, :func:`arm_ik_ws` from ``q0`` (``T0``, ``have_T0`` as there).  Returns
+    ``(ok, residual, warm)``, ``warm`` True when the seed's search gave the answer.  A seed near the answer (the closed loop's extrapolation of its last
     two solutions, ~1e-6 rad away) converges in 2 evaluations where the slave's joints take 3-4; the answer is another
     point within ``tol_m`` of T than :func:`arm_ik_ws`'s.  With a seed, ``q0`` must not be ``out_q`` (a failed search
     overwrites it)."""
     if have_seed:
         tol_E = 0.5 * _c_pow(tol_m, 2.0 + 0.0 * tol_m)
-        ok, res, _it = _ik_lm_chan_ws(consts, jtype, qlim, T, seed, max_iterations, tol_E, 1.0, out_q, T, False, work, piv)
+        ok, res, _it = _ik_lm_chan_ws(consts, jtype, qlim, T, seed, min(max_iterations, WARM_ITERATIONS), tol_E, 1.0, out_q, T, False, work, piv)
         if ok:
             return True, res, True
     ok, res = arm_ik_ws(consts, jtype, qlim, T, q0, T0, have_T0, tol_m, max_iterations, out_q, work, piv)

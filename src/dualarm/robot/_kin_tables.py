@@ -40,9 +40,11 @@ _TABLES_LOCK = threading.Lock()
 def kin_table(arm, exact: bool = False):
     """``(consts, jtype, qlim)`` for the kernels, from ``arm._ets`` (the toolbox ETS with base and tool).
 
-    Built once per ETS object and option (every closed loop asks for both
-    arms' tables; building them takes ~0.15 ms an arm); each call returns
-    copies of its own.
+    Built once per ETS object, option and joint limits (every closed loop
+    asks for both arms' tables; building them takes ~0.15 ms an arm): an ETS
+    whose joint limits were changed in place gets new tables, other in-place
+    changes of its elements are not looked for; each call returns copies of
+    its own.
 
     ``exact=False`` (default): ``consts`` (n+1, 4, 4), each run of constant
     elements multiplied into one matrix, ``jtype`` (n,).  ``exact=True``: one
@@ -59,17 +61,25 @@ def kin_table(arm, exact: bool = False):
     """
     ets = arm._ets
     key = (id(ets), bool(exact))
+    limits = _limits_of(ets)
     with _TABLES_LOCK:
         hit = _TABLES.get(key)
-        if hit is not None and hit[0] is ets:  # the same object (an id is reused only once the object is gone: not while kept here)
+        # the same object (an id is reused only once the object is gone: not while kept here), with the same joint
+        # limits and length (an ETS whose limits were changed in place is built anew)
+        if hit is not None and hit[0] is ets and hit[2] == limits:
             _TABLES.move_to_end(key)
             return tuple(a.copy() for a in hit[1])
     tables = _build_table(ets, getattr(arm, "name", "arm"), exact)
     with _TABLES_LOCK:
-        _TABLES[key] = (ets, tables)
+        _TABLES[key] = (ets, tables, limits)
         while len(_TABLES) > _TABLES_SIZE:
             _TABLES.popitem(last=False)
     return tuple(a.copy() for a in tables)
+
+
+def _limits_of(ets) -> tuple:
+    """What of an ETS can change in place and decides its tables: its length and each element's joint limits (bytes)."""
+    return (len(ets), tuple(None if getattr(et, "qlim", None) is None else np.asarray(et.qlim, dtype=float).tobytes() for et in ets))
 
 
 def _build_table(ets, name: str, exact: bool):

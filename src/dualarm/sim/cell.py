@@ -105,22 +105,23 @@ class Cell:
         s = self.scenario.servo
         q = self.q_master_plan
         T = self.period_s
-        # every closed loop of a cell asks for it: computed once per plan (the cell's arrays are read-only) and servo, a copy each call
+        # every closed loop of a cell asks for it: computed once per plan and servo, a copy each call; the plan's
+        # values are compared too (a few us), so a plan changed in place is not answered from the cache
         key = (id(q), float(s.natural_frequency_hz), float(s.damping), float(T))
         with _FF_LOCK:
             hit = _FF.get(key)
-            if hit is not None and hit[0] is q:
+            if hit is not None and hit[0] is q and np.array_equal(hit[1], q):
                 _FF.move_to_end(key)
-                return hit[1].copy()
+                return hit[2].copy()
         out = _feedforward(q, s.natural_frequency_hz, s.damping, T)
         with _FF_LOCK:
-            _FF[key] = (q, out)
+            _FF[key] = (q, q.copy(), out)
             while len(_FF) > 8:
                 _FF.popitem(last=False)
         return out.copy()
 
 
-#: the master's feedforward by (plan object, servo): the plan kept here so that its id stays its own
+#: the master's feedforward by (plan object, servo): (the plan, kept so that its id stays its own; its values then; the feedforward)
 _FF: OrderedDict = OrderedDict()
 _FF_LOCK = threading.Lock()
 

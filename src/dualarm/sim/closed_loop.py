@@ -365,10 +365,10 @@ def _simulate(scenario, controllers, engine, runner=None, workers=None) -> SimRe
     objs = [id(obj) for _, obj, _ in entries if obj is not None]
     for nm, obj, outputs in entries:
         a = models[outputs]
-        if obj is not None and callable(getattr(obj, "setup", None)):
-            obj.setup(a.copy(), cell.period_s, d.P)
 
         def job(nm=nm, obj=obj, outputs=outputs, a=a):
+            if obj is not None and callable(getattr(obj, "setup", None)):  # in the job: its errors come in the controllers' order
+                obj.setup(a.copy(), cell.period_s, d.P)
             ctrl = make_controller(nm, cell, a) if obj is None else obj
             run = run_loop(cell, ctrl, nm, scenario.seed, outputs, engine=engine, runner=runner)
             return run, run_metrics(run, tr, cell.unit_m, scenario)

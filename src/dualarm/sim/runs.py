@@ -55,29 +55,36 @@ def run_all(jobs: list, concurrent: list[bool], workers: int | None) -> list:
     run in order in this thread, as a plain loop would (the first error
     stops the rest).  Otherwise the concurrent jobs go to a pool of
     ``workers`` threads (None: :func:`default_workers`) in their order, and
-    the others run here meanwhile, in order, until one fails.
+    the others run here meanwhile, in order, until one fails.  An interrupt
+    (KeyboardInterrupt, SystemExit) is not an error of a run: the runs not
+    yet started are cancelled and it is raised as soon as the running ones end.
     """
     n_conc = sum(concurrent)
     n = default_workers(n_conc) if workers is None else min(workers, max(n_conc, 1))
     if n <= 1 or n_conc < 2:
         return [job() for job in jobs]
     out: list = [None] * len(jobs)
-    errors: dict[int, BaseException] = {}
+    errors: dict[int, Exception] = {}
     with ThreadPoolExecutor(max_workers=n, thread_name_prefix="dualarm-run") as pool:
         futures = {i: pool.submit(job) for i, (job, c) in enumerate(zip(jobs, concurrent)) if c}
-        for i, job in enumerate(jobs):
-            if i in futures:
-                continue
-            try:
-                out[i] = job()
-            except BaseException as exc:  # noqa: BLE001 - raised below, in job order
-                errors[i] = exc
-                break
-        for i, fut in futures.items():
-            try:
-                out[i] = fut.result()
-            except BaseException as exc:  # noqa: BLE001 - raised below, in job order
-                errors[i] = exc
+        try:
+            for i, job in enumerate(jobs):
+                if i in futures:
+                    continue
+                try:
+                    out[i] = job()
+                except Exception as exc:  # noqa: BLE001 - raised below, in job order
+                    errors[i] = exc
+                    break
+            for i, fut in futures.items():
+                try:
+                    out[i] = fut.result()
+                except Exception as exc:  # noqa: BLE001 - raised below, in job order
+                    errors[i] = exc
+        except BaseException:  # Ctrl-C, SystemExit: the runs not yet started are dropped, the running ones end, it is raised
+            for fut in futures.values():
+                fut.cancel()
+            raise
     if errors:
         raise errors[min(errors)]
     return out

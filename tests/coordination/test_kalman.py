@@ -327,3 +327,34 @@ def test_oscillator_tables_give_the_mixture_the_same_numbers_as_its_own_trig():
             on = kb.mixture_at(st, cfg, i * T, c)
             off = kb.mixture_at(st, cfg, np.nextafter(i * T, 1.0), c)
             np.testing.assert_allclose(on, off, rtol=1e-12, atol=1e-30)
+
+
+def test_the_register_covariance_updates_equal_the_loop_over_fs_blocks_bit_for_bit():
+    """_full_update4 / _full_update6 (one and two oscillators) against _full_update_loop, the same update written as
+    loops over F's 2x2 blocks: the model's whole block (P, gain, S, log S, steady flag, dt, cos/sin) equal to the bit,
+    for random covariances, a new and a repeated dt, and the steady-state check on and off."""
+    from dualarm.coordination import kalman_model as km
+
+    est = bank(noise=3e-5, models=4)
+    cfg0 = est._cfg.copy()
+    pb, _xb, _wb, _sp, sc = km._layout(cfg0)
+    rng = np.random.default_rng(21)
+    for n, fast in ((4, km._full_update4), (6, km._full_update6)):
+        for trial in range(6):
+            st = est.state.copy()
+            cfg = cfg0.copy()
+            cfg[km.C0 + km.C_SSTOL] = 0.0 if trial % 2 else 1e-3
+            o = pb + km.MSZ * (trial % 4)
+            G = rng.standard_normal((n, n)) * 1e-4
+            P = np.zeros((6, 6))
+            P[:n, :n] = G @ G.T + 1e-9 * np.eye(n)
+            st[o : o + 36] = P.ravel()
+            dt = T * (1 + trial // 2)
+            st[o + km.MDT] = dt if trial >= 3 else 0.0  # a repeated dt (the steady check applies) or a new one
+            wa, wb = 2 * np.pi * rng.uniform(1, 8), 2 * np.pi * rng.uniform(8, 12)
+            ca, sa, cb, sb = math.cos(wa * dt), math.sin(wa * dt), math.cos(wb * dt), math.sin(wb * dt)
+            a, b = st.copy(), st.copy()
+            fast(a, cfg, o, dt, ca, sa, cb, sb)
+            km._full_update_loop(b, cfg, o, n, dt, ca, sa, cb, sb, sc)
+            assert np.array_equal(a[o : o + km.MSZ], b[o : o + km.MSZ]), (n, trial)
+            assert not np.array_equal(a[o : o + 36], st[o : o + 36]), (n, trial)  # it did update

@@ -256,17 +256,23 @@ def _full_update6(st, cfg, o, dt, ca, sa, cb, sb):  # pragma: no cover - compile
 @njit(cache=True, nogil=True)
 def _full_update(st, cfg, o, n, dt, wa, wb, sc):  # pragma: no cover - compiled
     """Model block at ``o``: P = F P F' + Q, gain, S, P = P - K H P; steady when P moved less than the tolerance at an unchanged dt."""
-    fa, fb, A, ph = sc, sc + 6, sc + 12, sc + 84
     if dt == st[o + MDT]:  # the oscillators' cos/sin over this dt, kept from the last update
         ca, sa, cb, sb = st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3]
     else:
         ca, sa, cb, sb = math.cos(wa * dt), math.sin(wa * dt), math.cos(wb * dt), math.sin(wb * dt)
     if n == 4:
         _full_update4(st, cfg, o, dt, ca, sa, cb, sb)
-        return
-    if n == 6:
+    elif n == 6:
         _full_update6(st, cfg, o, dt, ca, sa, cb, sb)
-        return
+    else:
+        _full_update_loop(st, cfg, o, n, dt, ca, sa, cb, sb, sc)
+
+
+@njit(cache=True, nogil=True)
+def _full_update_loop(st, cfg, o, n, dt, ca, sa, cb, sb, sc):  # pragma: no cover - compiled
+    """:func:`_full_update` of an ``n``-state model as loops over F's 2x2 blocks, the oscillators' cos/sin given;
+    workspace at ``sc``.  The reference that :func:`_full_update4` and :func:`_full_update6` equal to the bit (tested)."""
+    fa, fb, A, ph = sc, sc + 6, sc + 12, sc + 84
     st[fa], st[fb], st[fa + 1], st[fb + 1] = 1.0, dt, 0.0, 1.0
     st[fa + 2], st[fb + 2], st[fa + 3], st[fb + 3] = ca, sa, -sa, ca
     st[fa + 4], st[fb + 4], st[fa + 5], st[fb + 5] = cb, sb, -sb, cb

@@ -168,6 +168,16 @@ def _start_model(st, cfg, o, n, wa, wb):  # pragma: no cover - compiled
         st[tab + 2 * L + i], st[tab + 3 * L + i] = math.cos(wb * t), math.sin(wb * t)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _store_update(st, o, S, steady, dt, ca, sa, cb, sb):  # pragma: no cover - compiled
+    """What every covariance update of the model block at ``o`` keeps besides P and K: S, log S, steady, dt, cos/sin."""
+    st[o + MS] = S
+    st[o + MLS] = math.log(S)
+    st[o + MSTEADY] = 1.0 if steady else 0.0
+    st[o + MDT] = dt
+    st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3] = ca, sa, cb, sb
+
+
 @njit(cache=True, nogil=True)
 def _full_update4(st, cfg, o, dt, ca, sa, cb, sb):  # pragma: no cover - compiled
     """:func:`_full_update` of a one-oscillator model (4 states), in registers: the same operations in the same order
@@ -200,11 +210,7 @@ def _full_update4(st, cfg, o, dt, ca, sa, cb, sb):  # pragma: no cover - compile
     st[o + 6], st[o + 7], st[o + 8], st[o + 9] = P10 - k1 * h0, P11 - k1 * h1, P12 - k1 * h2, P13 - k1 * h3
     st[o + 12], st[o + 13], st[o + 14], st[o + 15] = P20 - k2 * h0, P21 - k2 * h1, P22 - k2 * h2, P23 - k2 * h3
     st[o + 18], st[o + 19], st[o + 20], st[o + 21] = P30 - k3 * h0, P31 - k3 * h1, P32 - k3 * h2, P33 - k3 * h3
-    st[o + MS] = S
-    st[o + MLS] = math.log(S)
-    st[o + MSTEADY] = 1.0 if steady else 0.0
-    st[o + MDT] = dt
-    st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3] = ca, sa, cb, sb
+    _store_update(st, o, S, steady, dt, ca, sa, cb, sb)
 
 
 @njit(cache=True, nogil=True)
@@ -246,11 +252,7 @@ def _full_update6(st, cfg, o, dt, ca, sa, cb, sb):  # pragma: no cover - compile
     st[o + 18], st[o + 19], st[o + 20], st[o + 21], st[o + 22], st[o + 23] = P30 - k3 * h0, P31 - k3 * h1, P32 - k3 * h2, P33 - k3 * h3, P34 - k3 * h4, P35 - k3 * h5
     st[o + 24], st[o + 25], st[o + 26], st[o + 27], st[o + 28], st[o + 29] = P40 - k4 * h0, P41 - k4 * h1, P42 - k4 * h2, P43 - k4 * h3, P44 - k4 * h4, P45 - k4 * h5
     st[o + 30], st[o + 31], st[o + 32], st[o + 33], st[o + 34], st[o + 35] = P50 - k5 * h0, P51 - k5 * h1, P52 - k5 * h2, P53 - k5 * h3, P54 - k5 * h4, P55 - k5 * h5
-    st[o + MS] = S
-    st[o + MLS] = math.log(S)
-    st[o + MSTEADY] = 1.0 if steady else 0.0
-    st[o + MDT] = dt
-    st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3] = ca, sa, cb, sb
+    _store_update(st, o, S, steady, dt, ca, sa, cb, sb)
 
 
 @njit(cache=True, nogil=True)
@@ -310,11 +312,7 @@ def _full_update_loop(st, cfg, o, n, dt, ca, sa, cb, sb, sc):  # pragma: no cove
         st[o + MK + r] = kr
         for c in range(n):
             st[o + 6 * r + c] -= kr * st[ph + c]
-    st[o + MS] = S
-    st[o + MLS] = math.log(S)
-    st[o + MSTEADY] = 1.0 if steady else 0.0
-    st[o + MDT] = dt
-    st[o + MCS], st[o + MCS + 1], st[o + MCS + 2], st[o + MCS + 3] = ca, sa, cb, sb
+    _store_update(st, o, S, steady, dt, ca, sa, cb, sb)
 
 
 @njit(cache=True, nogil=True)

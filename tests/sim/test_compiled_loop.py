@@ -22,6 +22,7 @@ from dualarm.report.metrics import without_timing
 from dualarm.sim.cell import build_cell
 from dualarm.sim.closed_loop import fusable, make_controller, run_loop
 from dualarm.sim.identify import identify_step_response
+from dualarm.task.scenario import AngularVibrationSpec
 
 ARRAYS = (
     "reference", "actual", "predicted", "command", "command_full", "master_actual", "deviation_estimate",
@@ -82,6 +83,11 @@ CASES = {
     # multi-rate: the controller at 2 ms, both plants at 0.5 ms (the command held), a 50 Hz laser 10 ms late
     "multirate": ("paper", 300, ["dmc", "pid"], {"timing": {"period_s": 0.002}, "plant": {"period_s": 0.0005},
                                                "sensor": {"rate_hz": 50.0, "latency_ms": 10.0}}),
+    # the master's end turns (angular vibration) with the laser's frames between samples (plant at 0.5 ms, frames every 1.5 ms)
+    "angular": ("seam-line", None, ["dmc:pose", "dmc:position"], {
+        "path": {"start_mm": [0.0, -5.0, 0.0], "end_mm": [0.0, 5.0, 0.0]}, "plant": {"period_s": 0.0005},
+        "sensor": {"rate_hz": 1.0 / 0.0015, "latency_ms": 20.0},
+        "disturbance": {"angular_vibrations": [AngularVibrationSpec(frequency_hz=3.0, amplitude_deg=0.2, axis=[1.0, 0.0, 1.0])]}}),
     # a torch whose orientation swings: pose DMC and orientation noise
     "orientation": ("paper-orientation", 700, ["dmc:pose", "pid"], {"sensor": {"orientation_noise_std_deg": 0.02}}),
 }

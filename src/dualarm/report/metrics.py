@@ -28,6 +28,10 @@ tracked_over_no_tracking
     ``relative_position_error_mm`` over ``no_tracking_mm`` (``rms`` and
     ``max``): what the laser buys (below 1: tracking helps); ``null`` where
     the master never leaves its plan.
+no_tracking_orientation_deg, orientation_tracked_over_no_tracking
+    with the master's angular disturbance only: the same for the torch's
+    orientation (the angle between its desired orientation from the master's
+    actual end and from its plan), and ``orientation_error_deg`` over it.
 """
 
 from __future__ import annotations
@@ -180,6 +184,12 @@ def run_metrics(run, transient_s: float, unit_m: float, scenario=None) -> dict:
     if run.orientation_error_rad is not None:
         od = np.degrees(run.orientation_error_rad[after]) if after.any() else np.array([np.nan])
         out["orientation_error_deg"] = {"rms": _f(np.sqrt(np.mean(od**2))), "max": _f(od.max())}
+    nto = getattr(run, "no_tracking_orientation_rad", None)
+    if nto is not None and "orientation_error_deg" in out:
+        nd = np.degrees(nto[after]) if after.any() else np.array([np.nan])
+        out["no_tracking_orientation_deg"] = {"rms": _f(np.sqrt(np.mean(nd**2))), "max": _f(nd.max())}
+        out["orientation_tracked_over_no_tracking"] = {k: _ratio(out["orientation_error_deg"][k], out["no_tracking_orientation_deg"][k])
+                                                       for k in ("rms", "max")}
     if scenario is not None:
         out["limits"] = limit_metrics(run, scenario)
     if run.failure is not None:

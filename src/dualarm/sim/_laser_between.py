@@ -30,6 +30,25 @@ from dualarm.robot._kin_kernels import fk_into
 
 
 @njit(cache=True, nogil=True)
+def turn_end(dist, k, f, T_me, R_a, R_b):  # pragma: no cover - compiled
+    """T_me's orientation turned by the master end's unplanned rotation at sample k + f (0 <= f < 1): ``dist`` (n, 6) holds
+    its world rotation vector (rad) in columns 3..5 (interpolated linearly between samples); (n, 3) has none."""
+    if dist.shape[1] < 6:
+        return
+    if f == 0.0:
+        exp_so3_into(dist[k, 3], dist[k, 4], dist[k, 5], R_a)
+    else:
+        exp_so3_into(dist[k, 3] + f * (dist[k + 1, 3] - dist[k, 3]), dist[k, 4] + f * (dist[k + 1, 4] - dist[k, 4]),
+                     dist[k, 5] + f * (dist[k + 1, 5] - dist[k, 5]), R_a)
+    for i in range(3):
+        for j in range(3):
+            R_b[i, j] = R_a[i, 0] * T_me[0, j] + R_a[i, 1] * T_me[1, j] + R_a[i, 2] * T_me[2, j]
+    for i in range(3):
+        for j in range(3):
+            T_me[i, j] = R_b[i, j]
+
+
+@njit(cache=True, nogil=True)
 def laser_between(k, i, pl, st, q_s, q_m):  # pragma: no cover - compiled
     """The acquisition at plant period ``i`` (1..n-1) of ``n`` after sample ``k``, the arms at joints ``q_s``, ``q_m`` (rad): frame k+1."""
     n_p = pl.cfg_i[6]
@@ -38,6 +57,7 @@ def laser_between(k, i, pl, st, q_s, q_m):  # pragma: no cover - compiled
     fk_into(pl.m_consts, pl.m_jtype, q_m, T_me)
     for c in range(3):
         T_me[c, 3] += dist[k, c] + f * (dist[k + 1, c] - dist[k, c])
+    turn_end(dist, k, f, T_me, st.R_a, st.R_b)
     fk_into(pl.s_consts, pl.s_jtype, q_s, T_st)
     j = k + 1
     Ts = st.acq_Ts[j]
@@ -69,7 +89,7 @@ def laser_grid(rate_hz: float, period_s: float, plant_periods: int, every: int) 
     return e, e % plant_periods != 0
 
 
-__all__ = ["laser_between", "laser_grid"]
+__all__ = ["laser_between", "laser_grid", "turn_end"]
 
 drop_stale(laser_between, __file__, ["coordination/frames.py", "coordination/sensor.py", "robot/_kin_kernels.py", "robot/_kin_fk.py",
                                      "robot/_kin_ik.py"])

@@ -63,6 +63,7 @@ class Cell:
     #: where the slave's base is: {"mode": "manual"}, or the auto placement's record
     #: ({"mode": "auto", "master_base_to_slave_base": {"xyz_m", "rpy_deg"}, ...}, see Placement.as_dict)
     placement: dict | None = None
+    disturbance_rotvec_w: np.ndarray | None = None  # (samples + 1, 3) the end's unplanned rotation (world rotvec, rad) or None
 
     def servo(self) -> JointServo:
         """The joint servos of either arm: one :meth:`~JointServo.step` per control period, ``scenario.plant_periods`` plant periods each."""
@@ -285,6 +286,19 @@ def _disturbance(sc: Scenario, n: int, T: float, R_w_wp: np.ndarray) -> np.ndarr
     return out @ R_w_wp.T
 
 
+def _angular_disturbance(sc: Scenario, n: int, T: float, R_w_task: np.ndarray) -> np.ndarray | None:
+    """The master end's unplanned rotation (world rotation vector, rad), (n, 3): the angular vibrations' sum; None without any."""
+    tones = [v for v in sc.disturbance.angular_vibrations if v.amplitude_deg > 0]
+    if not tones:
+        return None
+    t = np.arange(n) * T
+    out = np.zeros((n, 3))
+    for v in tones:
+        u = (R_w_task if v.frame == "task" else np.eye(3)) @ (np.asarray(v.axis, dtype=float) / np.linalg.norm(v.axis))
+        out += math.radians(v.amplitude_deg) * np.sin(2 * np.pi * v.frequency_hz * t + math.radians(v.phase_deg))[:, None] * u[None, :]
+    return out
+
+
 def _home(spec: ArmSpec, arm: Arm, who: str) -> np.ndarray:
     """The home posture (rad; m for prismatic joints): the scenario's, or the model's documented default."""
     q = arm.posture_from_edge(spec.home_q_deg) if spec.home_q_deg is not None else arm.q_home
@@ -480,4 +494,5 @@ def build_cell(sc: Scenario) -> Cell:
         disturbance_w=_disturbance(sc, K + 1, T, R_w_wp),
         seam_s_m=None if pth.kind == "paper" else s_all[: K + 1].copy(),
         placement=placement,
+        disturbance_rotvec_w=_angular_disturbance(sc, K + 1, T, T_w_task[:3, :3]),
     )

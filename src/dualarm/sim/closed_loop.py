@@ -243,6 +243,7 @@ def run_loop(cell: Cell, controller, name: str, seed: int, outputs: str = "posit
         failure=failed,
         R_actual=rc.R_actual[:m],
         R_desired=rc.R_desired[:m],
+        no_tracking_orientation_rad=None if cell.disturbance_rotvec_w is None else rotation_angle(cell.R_slave_tool[:m], rc.R_desired[:m]),
         supervisor_state=rc.sup_state[:m].copy() if supervised else None,
         supervisor_reason=rc.sup_reason[:m].copy() if supervised else None,
         frame_flag=rc.frame_flag[:m].copy() if supervised else None,

@@ -71,7 +71,7 @@ from dualarm.robot._kin_ik import arm_ik_warm_ws
 from dualarm.robot._kin_kernels import fk_into
 from dualarm.plant._mj_kernel import arm_period
 from dualarm.robot.servo import servo_period
-from dualarm.sim._laser_between import laser_between
+from dualarm.sim._laser_between import laser_between, turn_end
 from dualarm.sim._qdmc_fused import qdmc_fused_step, qdmc_record
 from dualarm.sim.loop_data import (  # noqa: F401 - the run's data, importable from here as before
     _CLOCK_MONOTONIC, BAD_MEASUREMENT, BAD_SHAPE, DMC_KIND, IK_FAILED, IK_ITERATIONS, IK_TOL, OK, PID_KIND, QDMC_KIND, STOPPED, Plan, Record, State,
@@ -132,6 +132,7 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
     dist = pl.dist
     for c in range(3):
         T_me[c, 3] += dist[k, c]  # what the plan does not know (vibration, drift)
+    turn_end(dist, k, 0.0, T_me, R_a, R_b)  # and its rotation, if any
     actual = rc.actual
     for c in range(3):
         actual[k, c] = y[c]

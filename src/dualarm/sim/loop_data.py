@@ -42,7 +42,7 @@ Plan = namedtuple(
         "s_consts", "s_jtype", "s_qlim", "m_consts", "m_jtype", "m_qlim",  # kinematics tables (kin_table)
         "phi", "gam", "vmax", "amax",  # joint servos (both arms)
         "q_ff",  # (n, 6) the master's joint commands
-        "dist",  # (n, 3) the master end's unplanned displacement
+        "dist",  # (n, 3) the master end's unplanned displacement (m); (n, 6) with its rotation vector (rad) after it
         "T_me_st_path", "p_me_plan", "R_me_plan", "R_st_plan", "off_plan",  # plans, (>= n + P) rows
         "T_w_task", "R0", "mount",  # task frame, the tool's home orientation, the sensor on the tool
         "noise", "rot_noise", "drop", "fault",  # the laser's draws by acquisition, its faults by sample
@@ -223,7 +223,7 @@ def prepare(cell, outputs: str, sensor, estimator, faults=None, physics=None) ->
         s_c, s_j, s_q, m_c, m_j, m_q,
         c(servo.phi), c(servo.gamma), c(servo.max_velocity, dtype=float), c(servo.max_acceleration, dtype=float),
         c(cell.master_feedforward(), dtype=float),
-        c(cell.disturbance_w, dtype=float),
+        c(cell.disturbance_w if cell.disturbance_rotvec_w is None else np.hstack([cell.disturbance_w, cell.disturbance_rotvec_w]), dtype=float),
         c(cell.T_me_st_path, dtype=float), c(cell.master_plan[:, :3, 3]), c(cell.master_plan[:, :3, :3]),
         c(cell.R_slave_tool, dtype=float), c(cell.offset_plan, dtype=float),
         c(cell.T_w_task, dtype=float), c(cell.R_home, dtype=float), c(sensor.mount, dtype=float),

@@ -37,6 +37,9 @@ class ControllerRun:
     controller_stats: dict = field(default_factory=dict)  # e.g. QP solves and fallbacks
     R_actual: np.ndarray | None = None           # (K+1, 3, 3) torch orientation (world frame)
     R_desired: np.ndarray | None = None          # (K+1, 3, 3) desired torch orientation (world frame)
+    #: (K+1,) angle (rad) between the torch's desired orientation from the master's actual end and from its plan (the
+    #: orientation error of a slave blind to the laser); None without the master's angular disturbance
+    no_tracking_orientation_rad: np.ndarray | None = None
     #: None, or why the run stopped early (the arrays then end at the failed sample):
     #: {"controller", "error", "sample", "time_s", "command_jump_mm", "cause"}
     failure: dict | None = None

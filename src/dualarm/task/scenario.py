@@ -42,6 +42,7 @@ from dualarm.task.schema_sensing import (  # noqa: F401
     FAULT_KEYS,
     LASER_FAULTS,
     MASTER_FAULTS,
+    AngularVibrationSpec,
     DisturbanceSpec,
     FaultSpec,
     SensorSpec,

@@ -29,6 +29,24 @@ class VibrationSpec(_Model):
         return v
 
 
+class AngularVibrationSpec(_Model):
+    """One angular vibration of the master's end: a rotation of ``amplitude_deg * sin(2 pi frequency_hz t + phase_deg)``
+    about ``axis`` (in the ``frame``, "world" or "task"), through the end's point, on the left of its orientation."""
+
+    frequency_hz: PositiveFloat
+    amplitude_deg: Annotated[float, Field(ge=0, lt=90)]
+    axis: Vec3 = [0.0, 0.0, 1.0]
+    frame: Literal["world", "task"] = "world"
+    phase_deg: float = 0.0
+
+    @field_validator("axis")
+    @classmethod
+    def _nonzero(cls, v):
+        if math.sqrt(sum(x * x for x in v)) < 1e-12:
+            raise ValueError("must not be the zero vector")
+        return v
+
+
 class DisturbanceSpec(_Model):
     """What moves the master's end that its plan does not know (workpiece frame).
 
@@ -38,13 +56,17 @@ class DisturbanceSpec(_Model):
     ``direction``, ``phase_deg``), added to it; and a slow random drift: on
     every axis a first-order (Ornstein-Uhlenbeck) process of stationary
     standard deviation ``drift_std_mm`` and time constant
-    ``drift_time_constant_s``, seeded.
+    ``drift_time_constant_s``, seeded.  The end's orientation vibrates by
+    ``[[disturbance.angular_vibrations]]`` (``frequency_hz``,
+    ``amplitude_deg``, ``axis``, ``frame``, ``phase_deg``): their rotation
+    vectors add up, and the sum turns the end about its own point.
     """
 
     vibration_amplitude_mm: Annotated[float, Field(ge=0)] = 0.0
     vibration_frequency_hz: PositiveFloat = 2.0
     vibration_direction: Vec3 = [0.0, 0.0, 1.0]
     vibrations: list[VibrationSpec] = []
+    angular_vibrations: list[AngularVibrationSpec] = []
     drift_std_mm: Annotated[float, Field(ge=0)] = 0.0
     drift_time_constant_s: PositiveFloat = 2.0
 

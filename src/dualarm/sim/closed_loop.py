@@ -347,6 +347,17 @@ def simulate(scenario, controllers: list | None = None, engine: str = "auto", ru
 
 
 def _simulate(scenario, controllers, engine, runner=None, workers=None) -> SimResult:
+    # the cell and its identified models, built once per set of cell-defining parameters (sim.cell_cache)
+    cell, cached_models = cell_for(scenario)
+    return simulate_on(scenario, controllers, cell, cached_models, CACHE, engine, runner, workers)
+
+
+def simulate_on(scenario, controllers, cell, cached_models, cache, engine="auto", runner=None, workers=None,
+                raise_failure: bool = True) -> SimResult:
+    """:func:`simulate` on a given cell: ``cell`` and ``cached_models`` (its step responses by outputs) as
+    :func:`~dualarm.sim.cell_cache.cell_for` gives them, ``cache`` the CellCache that identifies a model not among
+    them.  ``raise_failure`` False: a run that failed part-way does not raise, its failure is in its run and
+    metrics (a sweep's row).  The caller holds :func:`single_thread_blas`."""
     from dualarm.report.metrics import compute_metrics, run_metrics
 
     entries = _entries(list(controllers) if controllers is not None else list(scenario.run.controllers), scenario)
@@ -355,12 +366,10 @@ def _simulate(scenario, controllers, engine, runner=None, workers=None) -> SimRe
                or (obj is not None and not fusable(obj))]
         if bad:
             raise ConfigError(f"the fused loop runs DMC, QDMC (compiled) and PID, not {', '.join(bad)}; use engine 'auto' or 'stepwise'", "engine")
-    # the cell and its identified models, built once per set of cell-defining parameters (sim.cell_cache)
-    cell, cached_models = cell_for(scenario)
     d = scenario.dmc
     models: dict[str, np.ndarray] = {}
     for o in sorted({outputs for _, _, outputs in entries}):
-        models[o] = CACHE.model(cell, cached_models, o).copy()  # a copy: the result's own, the cache's stays as it was
+        models[o] = cache.model(cell, cached_models, o).copy()  # a copy: the result's own, the cache's stays as it was
     tr = cell.transient_s if cell.transient_s is not None else (scenario.run.transient_s or 0.3)  # as compute_metrics
     jobs, concurrent = [], []
     objs = [id(obj) for _, obj, _ in entries if obj is not None]
@@ -394,7 +403,7 @@ def _simulate(scenario, controllers, engine, runner=None, workers=None) -> SimRe
     )
     result.metrics = compute_metrics(result, {nm: m for (nm, _, _), (_, m) in zip(entries, done)})
     failures = [r.failure for r in runs.values() if r.failure is not None]
-    if failures:
+    if failures and raise_failure:
         # the results up to the failure travel with the error, so that they can be written and looked at
         first = failures[0]
         kind = RobotConnectionLost if first.get("kind") == "robot_lost" else UnreachableTarget

@@ -61,25 +61,13 @@ def cell_for(sc, cache: CellCache | None = None, calibration_error: dict | None 
 
 
 def simulate_cached(sc, controllers, cache: CellCache | None = None, calibration_error: dict | None = None, engine: str = "auto"):
-    """:func:`dualarm.simulate` with the cell and the models from the cache; returns the SimResult (never raises on a failed run)."""
-    from dualarm.report.metrics import compute_metrics
-    from dualarm.sim.closed_loop import controller_outputs, make_controller, run_loop, single_thread_blas
-    from dualarm.sim.result import SimResult
+    """:func:`dualarm.simulate` with the cell and the models from the cache, its runs one after another (a sweep's
+    processes are its parallelism); returns the SimResult (never raises on a failed run)."""
+    from dualarm.sim.closed_loop import simulate_on, single_thread_blas
 
     with single_thread_blas():
         cell, models = cell_for(sc, cache, calibration_error)
-        runs = {}
-        for name in controllers:
-            outputs = controller_outputs(name, sc)
-            a = (cache or _CACHE).model(cell, models, outputs)
-            runs[name] = run_loop(cell, make_controller(name, cell, a), name, sc.seed, outputs, engine=engine)
-        first = controller_outputs(controllers[0], sc)
-        result = SimResult(
-            scenario=sc, runs=runs, metrics={}, step_response=models[first], unit_m=cell.unit_m, period_s=cell.period_s,
-            cell=cell, step_responses=dict(models), transient_s=cell.transient_s,
-        )
-        result.metrics = compute_metrics(result)
-    return result
+        return simulate_on(sc, list(controllers), cell, models, cache or _CACHE, engine, workers=1, raise_failure=False)
 
 
 def flatten(d: dict, prefix: str = "") -> dict:

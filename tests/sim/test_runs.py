@@ -79,6 +79,9 @@ def test_threads_give_the_serial_runs_bit_for_bit(preset, monkeypatch):
     seen = _Threads(monkeypatch, meet=len(sc.run.controllers))
     threaded = simulate(sc, workers=len(sc.run.controllers))
     _runs_equal(serial, threaded)
+    n = len(sc.run.controllers)
+    assert [c["step_time_us"]["runs_at_once"] for c in threaded.metrics["controllers"].values()] == [n] * n
+    assert [c["step_time_us"]["runs_at_once"] for c in serial.metrics["controllers"].values()] == [1] * n
     # they did run in the pool's threads, not here
     assert set(seen.by_name) == set(sc.run.controllers)
     assert all(t.startswith("dualarm-run") for t in seen.by_name.values()), seen.by_name

@@ -49,7 +49,7 @@ from dualarm.sim.controllers import (  # noqa: F401 - the controllers, importabl
 )
 from dualarm.sim.faults import faulted_cell, laser_fault_arrays, plan_transient_rate, supervisor_events
 from dualarm.sim.result import ControllerRun, SimResult
-from dualarm.sim.runs import check_workers, run_all
+from dualarm.sim.runs import check_workers, run_all, threads_for
 from dualarm.task.scenario import parse_controller
 
 SNAPSHOT_EVERY = 100
@@ -337,7 +337,9 @@ def simulate(scenario, controllers: list | None = None, engine: str = "auto", ru
     run in the calling thread.  The results are the same bit for bit
     whatever ``workers`` is; with more than one, a run that raises does not
     stop the runs already started, and the first error in the controllers'
-    order is raised when they end.
+    order is raised when they end.  Runs side by side share the cores, so
+    their step times are not those of a run alone: each run's
+    ``step_time_us.runs_at_once`` in the metrics says how many ran at once.
     Returns a :class:`SimResult` whose ``metrics`` is the dict written to
     metrics.json.
     """
@@ -389,6 +391,10 @@ def simulate_on(scenario, controllers, cell, cached_models, cache, engine="auto"
             fusable_name(nm) if obj is None else (fusable(obj) and objs.count(id(obj)) == 1))
         concurrent.append(fused)
     done = run_all(jobs, concurrent, workers)
+    at_once = threads_for(concurrent, workers)
+    for (_, m), c in zip(done, concurrent):  # the step times of runs side by side share the cores: say so
+        if "step_time_us" in m:
+            m["step_time_us"]["runs_at_once"] = at_once if c else 1
     runs = {nm: run for (nm, _, _), (run, _) in zip(entries, done)}
     result = SimResult(
         scenario=scenario,

@@ -47,6 +47,15 @@ def check_workers(workers) -> int | None:
     return workers
 
 
+def threads_for(concurrent: list[bool], workers: int | None) -> int:
+    """How many of the runs :func:`run_all` runs at the same time: 1 (one after another) unless two or more may run
+    in threads, else ``workers`` (None: :func:`default_workers`) at most their number."""
+    n_conc = sum(concurrent)
+    if n_conc < 2:
+        return 1
+    return max(1, default_workers(n_conc) if workers is None else min(workers, n_conc))
+
+
 def run_all(jobs: list, concurrent: list[bool], workers: int | None) -> list:
     """Call every ``jobs[i]()`` and return their values in order; the first error (in job order) is raised after all started ones end.
 
@@ -59,9 +68,8 @@ def run_all(jobs: list, concurrent: list[bool], workers: int | None) -> list:
     (KeyboardInterrupt, SystemExit) is not an error of a run: the runs not
     yet started are cancelled and it is raised as soon as the running ones end.
     """
-    n_conc = sum(concurrent)
-    n = default_workers(n_conc) if workers is None else min(workers, max(n_conc, 1))
-    if n <= 1 or n_conc < 2:
+    n = threads_for(concurrent, workers)
+    if n <= 1:
         return [job() for job in jobs]
     out: list = [None] * len(jobs)
     errors: dict[int, Exception] = {}
@@ -90,4 +98,4 @@ def run_all(jobs: list, concurrent: list[bool], workers: int | None) -> list:
     return out
 
 
-__all__ = ["check_workers", "default_workers", "run_all", "usable_cpus"]
+__all__ = ["check_workers", "default_workers", "run_all", "threads_for", "usable_cpus"]

@@ -215,6 +215,25 @@ def test_noise_fed_through_warns(tmp_path, capsys):
     assert "exceeds 10 x the path's 20.0 mm/s" in err and "sensor.deviation_filter_hz" in err
 
 
+def test_a_fast_catch_up_after_a_protective_stop_is_named_as_such(tmp_path, capsys):
+    """A 120 ms blackout stops the slave (data older than 40 ms) while the master goes on at 20 mm/s; on resuming the DMC
+    catches up far faster than the seam: the warning names the stop, when, and the key that limits the move."""
+    body = (
+        '[path]\nstart_mm = [0.0, -5.0, 0.0]\nend_mm = [0.0, 5.0, 0.0]\n[timing]\ndwell_s = 0.05\n'
+        "[supervisor]\nenabled = true\nmax_data_age_ms = 40.0\n"
+        '[[faults]]\nkind = "blackout"\nstart_s = 0.3\nduration_s = 0.12\n'
+    )
+    p = _scenario(tmp_path, body, "stop", extends="seam-line")
+    assert main(["run", str(p), "--out", str(tmp_path / "out"), "--no-figures", "--quiet", "--strict"]) == 4
+    line = [ln for ln in capsys.readouterr().err.splitlines() if "command speed" in ln]
+    assert len(line) == 1 and "(the catch-up after a protective stop): limit the move with dmc.max_speed_m_s" in line[0], line
+    t = float(line[0].split(" at t = ")[1].split(" s ")[0])
+    assert 0.42 <= t <= 0.6, t  # after the data came back (0.42 s) and the resume, not during the stop
+    # without the blackout nothing warns
+    p2 = _scenario(tmp_path, body.split("[[faults]]")[0], "nostop", extends="seam-line")
+    assert main(["run", str(p2), "--out", str(tmp_path / "out2"), "--no-figures", "--quiet", "--strict"]) == 0
+
+
 def test_timing_and_fallback_warnings_follow_their_rules(tmp_path):
     """The real-time and QP-fallback warnings from the recorded step times and solver counts."""
     from dualarm import load_scenario, simulate

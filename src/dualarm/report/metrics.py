@@ -264,6 +264,22 @@ MIN_SEEN_FRACTION = 0.9
 MAX_COMMAND_SPEED_RATIO = 10.0
 
 
+def _fast_command_why(name: str, run, sc, k: int) -> str:
+    """The likely cause of a too fast command at sample ``k`` and what to change, for :func:`run_warnings`."""
+    from dualarm.coordination.supervisor import PROTECTIVE_STOP
+
+    limit = "pid.max_speed_m_s" if name.startswith("pid") else "dmc.max_speed_m_s"
+    st = run.supervisor_state
+    if st is not None and np.any(st[max(0, k - int(round(0.2 / sc.timing.period_s))) : k + 1] == PROTECTIVE_STOP):
+        return f"(the catch-up after a protective stop): limit the move with {limit}"
+    est = sc.sensor.estimator
+    if est == "kalman":
+        return f"(noise fed through?): set sensor.noise_std_mm to the laser's real noise, or limit the move with {limit}"
+    if est == "polynomial":
+        return '(noise fed through?): use sensor.estimator = "kalman" or lower sensor.deviation_filter_hz'
+    return f'(noise fed through?): use sensor.estimator = "kalman", or limit the move with {limit}'
+
+
 def run_warnings(result, controllers: dict, transient_s: float) -> list[str]:
     """One line per silent failure of a run (see README, "Warnings").
 
@@ -271,7 +287,8 @@ def run_warnings(result, controllers: dict, transient_s: float) -> list[str]:
       range, dropouts, non-finite frames): the slave tracked blind;
     - the controller's step time p99 exceeded the control period (not real time);
     - after the transient, the command moved faster than 10 x the master
-      path's top speed (noise fed through);
+      path's top speed (noise fed through, or the catch-up after a protective
+      stop; the advice says which and what to change);
     - a QP fell back to the clipped unconstrained move.
     """
     sc = result.scenario
@@ -309,9 +326,10 @@ def run_warnings(result, controllers: dict, transient_s: float) -> list[str]:
         if path_speed and path_speed > 0 and after.sum() > 1:
             v = np.linalg.norm(np.diff(cmd[after], axis=0), axis=1) / T
             if v.size and float(v.max()) > MAX_COMMAND_SPEED_RATIO * path_speed:
+                k = int(np.flatnonzero(after)[0] + np.argmax(v))  # the move from sample k to k + 1
                 out.append(
-                    f"{name}: command speed {float(v.max()) * 1e3:.0f} mm/s exceeds 10 x the path's "
-                    f"{path_speed * 1e3:.1f} mm/s (noise fed through?): use sensor.estimator = \"kalman\" or lower sensor.deviation_filter_hz"
+                    f"{name}: command speed {float(v.max()) * 1e3:.0f} mm/s at t = {run.t_s[k]:.3f} s exceeds 10 x the path's "
+                    f"{path_speed * 1e3:.1f} mm/s {_fast_command_why(name, run, sc, k)}"
                 )
         fb = int(run.controller_stats.get("qp_fallbacks", 0) or 0)
         if fb:

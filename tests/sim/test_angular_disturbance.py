@@ -80,3 +80,19 @@ def test_bad_angular_vibration_is_one_line_naming_the_field(tmp_path, capsys, bo
     assert rc == 2 and len(err) == 1 and err[0].startswith("dualarm: error:"), err
     assert needle in err[0], err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_the_orientation_bank_tracks_the_turning_end_better_than_holding_and_not_tracking():
+    tone = [{"frequency_hz": 3.0, "amplitude_deg": 0.2, "axis": [1.0, 0.0, 0.0]}]
+    over = {"path.start_mm": [0.0, -15.0, 0.0], "path.end_mm": [0.0, 15.0, 0.0], "sensor.latency_ms": 20.0}
+    m = {}
+    for name, bank in (("held", False), ("bank", True)):
+        sc = _scenario(tone, **over, **{"sensor.kalman_orientation": bank})
+        m[name] = simulate(sc, ["dmc"], workers=1).metrics["controllers"]["dmc"]
+    none = m["bank"]["no_tracking_orientation_deg"]["rms"]
+    assert none == pytest.approx(m["held"]["no_tracking_orientation_deg"]["rms"], rel=1e-12)
+    # held 20 ms late at 3 Hz, the orientation is worse than not tracking; the bank's forecast far better than both
+    assert m["held"]["orientation_error_deg"]["rms"] > none
+    assert m["bank"]["orientation_error_deg"]["rms"] < 0.3 * none
+    # and the torch point, which the turned lever moves: the bank's forecast turns it too
+    assert m["bank"]["relative_position_error_mm"]["rms"] < 0.5 * m["held"]["relative_position_error_mm"]["rms"]

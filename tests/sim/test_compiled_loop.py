@@ -88,6 +88,11 @@ CASES = {
         "path": {"start_mm": [0.0, -5.0, 0.0], "end_mm": [0.0, 5.0, 0.0]}, "plant": {"period_s": 0.0005},
         "sensor": {"rate_hz": 1.0 / 0.0015, "latency_ms": 20.0},
         "disturbance": {"angular_vibrations": [AngularVibrationSpec(frequency_hz=3.0, amplitude_deg=0.2, axis=[1.0, 0.0, 1.0])]}}),
+    # the same with the orientation's Kalman bank (its forecast over the horizon, the lever turned by it)
+    "angular-bank": ("seam-line", None, ["dmc:pose", "dmc:position"], {
+        "path": {"start_mm": [0.0, -5.0, 0.0], "end_mm": [0.0, 5.0, 0.0]}, "plant": {"period_s": 0.0005},
+        "sensor": {"rate_hz": 1.0 / 0.0015, "latency_ms": 20.0, "kalman_orientation": True, "orientation_noise_std_deg": 0.01},
+        "disturbance": {"angular_vibrations": [AngularVibrationSpec(frequency_hz=3.0, amplitude_deg=0.2, axis=[1.0, 0.0, 1.0])]}}),
     # a torch whose orientation swings: pose DMC and orientation noise
     "orientation": ("paper-orientation", 700, ["dmc:pose", "pid"], {"sensor": {"orientation_noise_std_deg": 0.02}}),
 }

@@ -44,7 +44,12 @@ from numba import njit
 
 from dualarm._jitcache import drop_stale
 from dualarm.coordination import kalman as kb
-from dualarm.coordination.frames import mul3_into
+from dualarm.coordination.frames import log_so3_of, mul3_into
+from dualarm.coordination.kalman_orientation import (
+    _rot_now,
+    _rot_offsets,
+    orientation_rows_into,
+)
 from dualarm.coordination.sensor import Measurement, frames_every
 
 #: the state array (float64): deviation (m), its rate (m/s) and acceleration
@@ -148,8 +153,12 @@ def estimator_step(st, cfg, k, delivered, j_acq, pos, rot, has_rot, Ts, p_plan, 
         if not delivered:
             st[REJECTED] += 1.0
     bank = st[kb.KB] != 0.0
+    so, sc = _rot_offsets(st, cfg)
     if bank:
         st[kb.KB + kb.K_NOW] = k
+    sr, cr = st[so:], cfg[sc:]  # (the whole arrays when there is no orientation bank: then unused)
+    if so > 0:
+        sr[kb.KB + kb.K_NOW] = k
     if not delivered:
         st[AGE] += 1.0
         if bank:
@@ -158,6 +167,10 @@ def estimator_step(st, cfg, k, delivered, j_acq, pos, rot, has_rot, Ts, p_plan, 
                 if k + cfg[kb.C0 + kb.C_H] > st[kb.KB + kb.K_BASE] + cfg[kb.C0 + kb.C_L] - 1:
                     kb.bank_fill(st, cfg, k)
                 _bank_now(st)
+            if so > 0 and sr[kb.KB + kb.K_HAS] != 0.0:  # the orientation's bank likewise
+                if k + cr[kb.C0 + kb.C_H] > sr[kb.KB + kb.K_BASE] + cr[kb.C0 + kb.C_L] - 1:
+                    kb.bank_fill(sr, cr, k)
+                _rot_now(st, sr, R_tmp)
         elif st[HAS_FILT] != 0.0:
             _carry(st, cfg[4], k)
         return False
@@ -187,6 +200,13 @@ def estimator_step(st, cfg, k, delivered, j_acq, pos, rot, has_rot, Ts, p_plan, 
                 for m in range(3):
                     acc += R_tmp[i, m] * R_plan[j, m]
                 st[DEV_R + 3 * i + j] = acc
+        if so > 0:  # the orientation's bank: its rotation vector measured at the acquisition, the forecast to now
+            rv = log_so3_of(st[DEV_R], st[DEV_R + 1], st[DEV_R + 2], st[DEV_R + 3], st[DEV_R + 4], st[DEV_R + 5],
+                            st[DEV_R + 6], st[DEV_R + 7], st[DEV_R + 8])
+            jt = j_acq if cfg[0] != 0.0 else k
+            kb.bank_update(sr, cr, jt, rv)
+            kb.bank_fill(sr, cr, jt if k - jt + cr[kb.C0 + kb.C_H] <= cr[kb.C0 + kb.C_L] - 1 else k)
+            _rot_now(st, sr, R_tmp)
     st[AGE] = k - j_acq
     st[UPDATES] += 1.0
     return True
@@ -223,13 +243,19 @@ class MasterEndEstimator:
     measurement per ``measure_every`` samples; ``drift_psd`` (m^2/s^3) and
     ``vibration_psd`` (m^2/s) its process noise, ``models`` frequencies
     log-spaced over ``band_hz``; it predicts from each acquisition over
-    ``latency_samples`` and ``horizon_samples``.
+    ``latency_samples`` and ``horizon_samples``.  With ``orientation`` a second
+    bank of the same models runs on the orientation deviation's rotation
+    vector (measurement noise ``rot_noise_std_rad``, the process noise and
+    start-up sizes above read in degrees for millimetres;
+    :mod:`dualarm.coordination.kalman_orientation`): :attr:`deviation_R` is
+    then its forecast to now, :meth:`orientation_forecast` over the horizon;
+    without it (and for "hold" and "polynomial") the orientation is held.
     """
 
     def __init__(self, compensate_latency: bool = True, filter_hz: float | None = None, period_s: float = 1e-3, order: int = 1,
                  *, kind: str | None = None, noise_std_m: float = 0.0, horizon_samples: int = 50, measure_every: int = 1,
                  drift_psd: float = 1e-9, vibration_psd: float = 2e-9, band_hz=(0.5, 12.0), models: int = 32,
-                 shrink: bool = True, latency_samples: int = 0):
+                 shrink: bool = True, latency_samples: int = 0, orientation: bool = False, rot_noise_std_rad: float = 0.0):
         if order not in (1, 2):
             raise ValueError("order must be 1 or 2")
         kind = kind if kind is not None else ("polynomial" if filter_hz else "hold")
@@ -249,6 +275,13 @@ class MasterEndEstimator:
         self.freqs_hz = np.geomspace(band_hz[0], band_hz[1], models) if models > 1 else np.array([float(band_hz[0])])
         self._bank = kb.bank_settings(self.freqs_hz, noise_std_m, drift_psd, vibration_psd, horizon_samples,
                                       max(int(measure_every), 1), shrink, latency=latency_samples) if kind == "kalman" else None
+        # the orientation's bank: the same models on the rotation vector (rad), its process noise and start-up sizes the
+        # position's read in degrees for millimetres (u = (pi / 180) / 1e-3 rad per m)
+        u = math.radians(1.0) / 1e-3
+        self._bank_r = kb.bank_settings(self.freqs_hz, rot_noise_std_rad, drift_psd * u * u, vibration_psd * u * u, horizon_samples,
+                                        max(int(measure_every), 1), shrink, p0=(1e-6 * u * u,) * 3, latency=latency_samples,
+                                        amp_skip_m=kb.AMP_SKIP * u) if kind == "kalman" and orientation else None
+        self.orientation = self._bank_r is not None
         self.reset()
 
     @classmethod
@@ -261,7 +294,8 @@ class MasterEndEstimator:
                    horizon_samples=horizon_samples, measure_every=every, drift_psd=sensor.kalman_drift_psd_mm2_s3 * 1e-6,
                    vibration_psd=sensor.kalman_vibration_psd_mm2_s * 1e-6, band_hz=tuple(sensor.kalman_band_hz),
                    models=sensor.kalman_models, shrink=sensor.kalman_shrink,
-                   latency_samples=int(round(sensor.latency_ms * 1e-3 / period_s)))
+                   latency_samples=int(round(sensor.latency_ms * 1e-3 / period_s)), orientation=sensor.kalman_orientation,
+                   rot_noise_std_rad=math.radians(sensor.orientation_noise_std_deg))
 
     @property
     def settings(self) -> np.ndarray:
@@ -269,12 +303,16 @@ class MasterEndEstimator:
         fh = self.filter_hz
         head = np.array([1.0 if self.compensate_latency else 0.0, 0.0 if fh is None else 1.0, float(self.order),
                          0.0 if fh is None else float(fh), float(self.period_s)])
-        return head if self._bank is None else np.concatenate([head, self._bank])
+        if self._bank is None:
+            return head
+        return np.concatenate([head, self._bank] + ([head, self._bank_r] if self._bank_r is not None else []))
 
     def reset(self, deviation_m=None) -> None:
         st = estimator_state()
         if self._bank is not None:
             st = kb.bank_state(st, len(self.freqs_hz), int(self._bank[kb.C_L]), self.period_s)
+            if self._bank_r is not None:  # the orientation's bank after it (its own head unused but for the block's flag)
+                st = np.concatenate([st, kb.bank_state(np.zeros(0), len(self.freqs_hz), int(self._bank[kb.C_L]), self.period_s)])
         self._st = st
         if deviation_m is not None:
             self._st[DEV : DEV + 3] = np.asarray(deviation_m, dtype=float).reshape(3)
@@ -359,6 +397,32 @@ class MasterEndEstimator:
         tau0 = (st[kb.KB + kb.K_NOW] - st[kb.KB + kb.K_J]) * self.period_s
         return np.array([[kb.mixture_at(st, self._cfg, tau0 + hi, c)[0] for c in range(3)] for hi in h]).reshape(h.size, 3)
 
+    def _rot_block(self):
+        so = int(self._st[kb.KB + kb.K_TB]) + 3 * int(self._bank[kb.C_L])
+        return self._st[so:], self._cfg[kb.C0 + kb.C_OMEGA + len(self.freqs_hz):]
+
+    def orientation_forecast(self, horizon_s) -> np.ndarray:
+        """The orientation's bank: the deviation's rotation vector (rad, world) at the current sample plus ``horizon_s`` (n,) s,
+        (n, 3): its trajectory (shrunk toward the plan), of which the loop uses the first row; None without that bank."""
+        if not self.orientation:
+            return None
+        sr, _ = self._rot_block()
+        h = np.asarray(horizon_s, dtype=float).reshape(-1)
+        out = np.empty((h.size, 3))
+        _deviation_at_many(sr, h, out)
+        return out
+
+    def orientation_prediction_std(self, horizon_s) -> np.ndarray:
+        """The orientation's bank: standard deviation (rad) of its forecast (before shrinking), as :meth:`prediction_std`."""
+        if not self.orientation:
+            return None
+        sr, cr = self._rot_block()
+        h = np.asarray(horizon_s, dtype=float).reshape(-1)
+        if sr[kb.KB + kb.K_HAS] == 0.0:
+            return np.full((h.size, 3), np.inf)
+        tau0 = (sr[kb.KB + kb.K_NOW] - sr[kb.KB + kb.K_J]) * self.period_s
+        return np.array([[math.sqrt(kb.mixture_at(sr, cr, tau0 + hi, c)[1]) for c in range(3)] for hi in h]).reshape(h.size, 3)
+
     @property
     def model_weights(self) -> np.ndarray:
         """The bank's model weights per axis (3, models + kalman.NP), each row summing to 1.
@@ -413,7 +477,8 @@ class MasterEndEstimator:
         return self.deviation_m
 
 
-__all__ = ["MasterEndEstimator", "deviation_at_into", "estimator_state", "estimator_step"]
+__all__ = ["MasterEndEstimator", "deviation_at_into", "estimator_state", "estimator_step", "orientation_rows_into"]
 
 # the kernels above call frames' kernels: a change there must recompile them
-drop_stale(estimator_step, __file__, ["coordination/frames.py", "coordination/kalman.py", "coordination/kalman_model.py", "coordination/sensor.py"])
+drop_stale(estimator_step, __file__, ["coordination/frames.py", "coordination/kalman.py", "coordination/kalman_model.py", "coordination/kalman_orientation.py",
+                                      "coordination/sensor.py"])

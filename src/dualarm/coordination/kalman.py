@@ -113,7 +113,7 @@ from dualarm._jitcache import drop_stale
 from dualarm.coordination.kalman_model import (  # noqa: F401 - the bank's layout and settings, used through this module
     AMP_SKIP, C0, CHECK_S, C_ETC, C_H, C_L, C_LEAD, C_M, C_O0, C_OMEGA, C_P0, C_QD, C_QO, C_R, C_RATIO, C_SHRINK,
     C_SKIP, C_SPEC, C_SPREAD, C_SSTOL, C_V0, C_WSKIP, ERROR_MIN, ERROR_N, ERROR_TC, EXP_FLOOR, KB, K_BASE, K_E, K_EW, K_HAS,
-    K_HEAD, K_J, K_J0, K_M, K_NOW, K_ON, K_SEED, K_T, K_TB, K_UPD, K_W1, K_W2, LOGW_FLOOR, MACT, MCS, MCT, MDT, MK,
+    K_HEAD, K_J, K_J0, K_L, K_M, K_NOW, K_ON, K_SEED, K_T, K_TB, K_UPD, K_W1, K_W2, LOGW_FLOOR, MACT, MCS, MCT, MDT, MK,
     MLS, MP, MS, MSTEADY, MSZ, MW, NP, PEAK_RATIO, PEAK_SNR, R_FLOOR, SPECTRUM_TC, SPREAD, SS_TOL, WARMUP,
     WEIGHT_SKIP, _full_update, _layout, _omegas, _peak, _seed, _spectrum, _start_model, bank_settings, bank_state,
     block_offsets, cache_offset, scratch_size, table_offset,
@@ -409,7 +409,7 @@ def traj_at(st, h, out, o):  # pragma: no cover - compiled
     T = st[KB + K_T]
     x = st[KB + K_NOW] - st[KB + K_BASE] + h / T
     tb = int(st[KB + K_TB])
-    L = (st.shape[0] - tb) // 3
+    L = int(st[KB + K_L])
     if st[KB + K_UPD] == 0.0:
         for c in range(3):
             out[o + c] = 0.0

@@ -20,6 +20,8 @@ K_HAS, K_J, K_BASE, K_NOW, K_T, K_UPD, K_M, K_ON, K_SEED, K_TB, K_J0, K_W1, K_W2
 #: the realised forecast errors (see C_LEAD): their weight, then the faded sums of squares (m^2) of the bank's and of
 #: the plan's, each per axis
 K_EW, K_E = 14, 15
+#: the trajectory's length L (samples): the block need not end the state array (the orientation's bank follows it)
+K_L = 21
 K_HEAD = 22
 #: per model (2 M of them, MSZ floats each): covariance 6x6 (row-major; the first 4x4 for a one-oscillator model),
 #: gain (6), S, log S, steady (0/1), dt of the last full update (s), in the set (0/1), the oscillators' cos/sin over
@@ -135,6 +137,7 @@ def bank_state(st_head: np.ndarray, M: int, L: int, period_s: float) -> np.ndarr
     st[KB + K_T] = period_s
     st[KB + K_M] = M
     st[KB + K_TB] = offs[4]
+    st[KB + K_L] = L
     return st
 
 

@@ -331,4 +331,4 @@ __all__ = [
 
 # the kernels above call the estimator's kernels: a change there must recompile them
 drop_stale(screen_frame, __file__, ["coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/kalman_model.py",
-                                     "coordination/sensor.py"])
+                                     "coordination/kalman_orientation.py", "coordination/sensor.py"])

@@ -372,5 +372,5 @@ drop_stale(
     _lag_rate_kernel,
     __file__,
     ["robot/servo.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/_kin_kernels.py", "coordination/estimator.py",
-     "coordination/frames.py", "coordination/sensor.py", "coordination/supervisor.py"],
+     "coordination/frames.py", "coordination/kalman_orientation.py", "coordination/sensor.py", "coordination/supervisor.py"],
 )

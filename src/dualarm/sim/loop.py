@@ -59,7 +59,7 @@ from numba import njit
 from dualarm._jitcache import drop_stale
 from dualarm.control._kernels import dmc_ws_step
 from dualarm.control.pid import pid_step
-from dualarm.coordination.estimator import DEV, DEV_R, deviation_at_into, estimator_state, estimator_step
+from dualarm.coordination.estimator import DEV, DEV_R, deviation_at_into, estimator_state, estimator_step, orientation_rows_into
 from dualarm.coordination.frames import exp_so3_into, log_left_rows_into, log_so3_into, mul3_into, mul3t_into, mul4_into, to_task_into
 from dualarm.coordination.sensor import ACQUIRED, laser_frame
 from dualarm.coordination.supervisor import (  # noqa: F401 - the supervisor region (see observe, actuate); SUP_SIZE, supervisor_state as before
@@ -213,7 +213,8 @@ def observe(k, pl, st, rc):  # pragma: no cover - compiled
             off = off_plan[kk, 0] * dev_R[c, 0] + off_plan[kk, 1] * dev_R[c, 1] + off_plan[kk, 2] * dev_R[c, 2]
             v3[c] = p_me_plan[kk, c] + v3[c] + off
         to_task_into(v3, Tw, ref[i], 0)
-    if pose:
+    rows = not hold and orientation_rows_into(est, pl.est_cfg, Tw, pl.Q_task, off_plan, k + 1, T, ref, pose, R_a, R_b)
+    if pose and not rows:  # without the orientation's bank (or while the supervisor holds): the deviation now, held
         log_left_rows_into(R_b, pl.Q_task, k + 1, ref, 3)
     if stop:  # supervisor region: in a protective stop the controller is asked to stay where the slave is
         for i in range(P):
@@ -494,6 +495,6 @@ __all__ = [
 drop_stale(
     observe,
     __file__,
-    ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/kalman_model.py", "coordination/sensor.py",
+    ["control/_kernels.py", "control/pid.py", "coordination/estimator.py", "coordination/frames.py", "coordination/kalman.py", "coordination/kalman_model.py", "coordination/kalman_orientation.py", "coordination/sensor.py",
      "coordination/supervisor.py", "robot/_command_check.py", "robot/_kin_kernels.py", "robot/_kin_fk.py", "robot/_kin_ik.py", "robot/servo.py", "control/_qp.py", "control/_qp_solver.py", "control/_qp_factor.py", "sim/_qdmc_fused.py", "sim/_laser_between.py", "sim/loop_data.py", "plant/_mj_kernel.py", "control/_qp_dynamic.py"],
 )

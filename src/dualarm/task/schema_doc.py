@@ -82,6 +82,7 @@ DESCRIPTIONS: dict[str, str] = {
     "sensor.kalman_band_hz": "kalman: [lowest, highest] model frequency of the bank (Hz), log-spaced, below half the laser rate",
     "sensor.kalman_models": "kalman: number of model frequencies in the bank",
     "sensor.kalman_shrink": "kalman: shrink the forecast toward the plan where it is too uncertain to help",
+    "sensor.kalman_orientation": "kalman: the same bank on the orientation deviation (rotation vector; noise orientation_noise_std_deg, process noise the PSDs in deg^2 for mm^2); false: it is held",
     "dmc.P": "prediction horizon (samples)",
     "dmc.M": "control horizon (samples), <= P",
     "dmc.Q": "error weight: one number, 3 (x, y, z) or 6 (with rx, ry, rz) values",

@@ -91,7 +91,9 @@ class SensorSpec(_Model):
     its process noise ``kalman_drift_psd_mm2_s3`` (the drift's acceleration,
     white, mm^2/s^3) and ``kalman_vibration_psd_mm2_s`` (the vibration's
     amplitude random walk, mm^2/s).  Without ``estimator``, a file that sets
-    ``deviation_filter_hz`` > 0 keeps its polynomial tracker; with
+    ``deviation_filter_hz`` > 0 keeps its polynomial tracker.
+    ``kalman_orientation`` runs the same bank on the orientation deviation
+    (else it is held, as "polynomial" and "hold" do).  With
     ``estimator = "kalman"`` or ``"hold"``, ``deviation_filter_hz`` > 0 is
     refused, and so is a ``kalman_*`` key away from its default with another
     estimator.
@@ -126,6 +128,10 @@ class SensorSpec(_Model):
     kalman_models: Annotated[int, Field(ge=1, le=64)] = 32
     #: estimator = "kalman": shrink the prediction toward the plan where it is uncertain
     kalman_shrink: bool = True
+    #: estimator = "kalman": a second bank of the same models on the orientation deviation's rotation vector (its
+    #: measurement noise orientation_noise_std_deg, its process noise the two PSDs above read in deg^2 for mm^2);
+    #: off: the orientation deviation is held (the last measured). Off by default: it costs a second bank's time
+    kalman_orientation: bool = False
 
     @model_validator(mode="before")
     @classmethod
@@ -146,7 +152,7 @@ class SensorSpec(_Model):
             raise ValueError(f"is for estimator = 'polynomial' only, not estimator = {est!r} (remove one of them)")
         return v
 
-    @field_validator("kalman_drift_psd_mm2_s3", "kalman_vibration_psd_mm2_s", "kalman_models", "kalman_shrink")
+    @field_validator("kalman_drift_psd_mm2_s3", "kalman_vibration_psd_mm2_s", "kalman_models", "kalman_shrink", "kalman_orientation")
     @classmethod
     def _kalman_only(cls, v, info):
         est = info.data.get("estimator")

@@ -350,16 +350,16 @@ def simulate(scenario, controllers: list | None = None, engine: str = "auto", ru
 
 def _simulate(scenario, controllers, engine, runner=None, workers=None) -> SimResult:
     # the cell and its identified models, built once per set of cell-defining parameters (sim.cell_cache)
-    cell, cached_models = cell_for(scenario)
-    return simulate_on(scenario, controllers, cell, cached_models, CACHE, engine, runner, workers)
+    return simulate_on(scenario, controllers, lambda: cell_for(scenario), CACHE, engine, runner, workers)
 
 
-def simulate_on(scenario, controllers, cell, cached_models, cache, engine="auto", runner=None, workers=None,
+def simulate_on(scenario, controllers, get_cell, cache, engine="auto", runner=None, workers=None,
                 raise_failure: bool = True) -> SimResult:
-    """:func:`simulate` on a given cell: ``cell`` and ``cached_models`` (its step responses by outputs) as
-    :func:`~dualarm.sim.cell_cache.cell_for` gives them, ``cache`` the CellCache that identifies a model not among
-    them.  ``raise_failure`` False: a run that failed part-way does not raise, its failure is in its run and
-    metrics (a sweep's row).  The caller holds :func:`single_thread_blas`."""
+    """:func:`simulate` on a given cell: ``get_cell()`` gives the cell and its step responses by outputs (as
+    :func:`~dualarm.sim.cell_cache.cell_for` does; called once the request was checked, so that a refused one costs
+    nothing), ``cache`` is the CellCache that identifies a model not among them.  ``raise_failure`` False: a run that
+    failed part-way does not raise, its failure is in its run and metrics (a sweep's row).  The caller holds
+    :func:`single_thread_blas`."""
     from dualarm.report.metrics import compute_metrics, run_metrics
 
     entries = _entries(list(controllers) if controllers is not None else list(scenario.run.controllers), scenario)
@@ -368,6 +368,7 @@ def simulate_on(scenario, controllers, cell, cached_models, cache, engine="auto"
                or (obj is not None and not fusable(obj))]
         if bad:
             raise ConfigError(f"the fused loop runs DMC, QDMC (compiled) and PID, not {', '.join(bad)}; use engine 'auto' or 'stepwise'", "engine")
+    cell, cached_models = get_cell()
     d = scenario.dmc
     models: dict[str, np.ndarray] = {}
     for o in sorted({outputs for _, _, outputs in entries}):

@@ -66,8 +66,8 @@ def simulate_cached(sc, controllers, cache: CellCache | None = None, calibration
     from dualarm.sim.closed_loop import simulate_on, single_thread_blas
 
     with single_thread_blas():
-        cell, models = cell_for(sc, cache, calibration_error)
-        return simulate_on(sc, list(controllers), cell, models, cache or _CACHE, engine, workers=1, raise_failure=False)
+        return simulate_on(sc, list(controllers), lambda: cell_for(sc, cache, calibration_error), cache or _CACHE, engine,
+                           workers=1, raise_failure=False)
 
 
 def flatten(d: dict, prefix: str = "") -> dict:

@@ -66,22 +66,24 @@ def realised_weight(z, raw, R, lead, every=1):
     ``raw[i]`` is the forecast made at frame i (acquired at sample i) for
     sample i + lead, compared with z[i + lead] when that frame arrives; the
     sums fade by exp(-dt / max(error_tc, 40 dt)); the plan's error is the
-    measurement itself.  Weights from ERROR_MIN errors on, the plan's ramped
-    in up to 3 ERROR_MIN, each error less the laser's variance and floored at
-    R / 100: w = e_bank^-2 / (e_bank^-2 + ramp e_plan^-2).
+    measurement itself, from the second frame on, with its own weight.  Each
+    error less the laser's variance and floored at R / 100:
+    w = e_bank^-2 / (e_bank^-2 + e_plan^-2) once 3 ERROR_MIN
+    realised errors are in (NaN before: the start-up's rule, tested apart).
     """
     n = len(z)
     lam = math.exp(-every * T / max(kb.ERROR_TC, kb.ERROR_N * every * T))
-    ew, eb, ep = 0.0, np.zeros(3), np.zeros(3)
-    w = np.ones((n, 3))
-    for i in range(n):
+    ew, eb, epw, ep = 0.0, np.zeros(3), 0.0, np.zeros(3)
+    w = np.full((n, 3), np.nan)
+    for i in range(1, n):
+        epw = lam * epw + 1.0  # the plan's error is the measurement itself, from the second frame on
+        ep = lam * ep + z[i] ** 2
         if i >= lead:  # frame i brings the measurement the forecast of frame i - lead was made for
             ew = lam * ew + 1.0
             eb = lam * eb + (z[i] - raw[i - lead]) ** 2
-            ep = lam * ep + z[i] ** 2
-        if ew >= kb.ERROR_MIN:
+        if ew >= 3.0 * kb.ERROR_MIN:  # before, the start-up rule (the bank's own variance) has a share
             wb = np.maximum(eb / ew - R, 0.01 * R) ** -2.0
-            wp = np.maximum(ep / ew - R, 0.01 * R) ** -2.0 * min((ew - kb.ERROR_MIN) / (2.0 * kb.ERROR_MIN), 1.0)
+            wp = np.maximum(ep / epw - R, 0.01 * R) ** -2.0
             w[i] = wb / (wb + wp)
     return w
 
@@ -98,7 +100,9 @@ def test_the_weighted_trajectory_is_the_unweighted_one_times_the_bates_granger_w
     traj, raw, _ = run(ests, z, latency, lead * T)
     w = realised_weight(z, raw, noise**2, lead)
     # the weighting changes nothing but the scale: trajectory = weight x the twin's, to rounding
-    np.testing.assert_allclose(traj[:, 0], w * traj[:, 1], rtol=0, atol=1e-12)
+    ok = np.isfinite(w[:, 0])
+    assert ok[300:].all()
+    np.testing.assert_allclose(traj[ok, 0], w[ok] * traj[ok, 1], rtol=0, atol=1e-12)
     # and it does act on every axis (not a test of ones): the white-noise axis gives way most
     late = slice(300, None)
     assert w[late, 1].mean() < 0.5 < w[late, 0].mean()
@@ -162,3 +166,26 @@ def test_a_vibration_the_bank_predicts_keeps_its_weight():
     assert mse < 0.01 * A**2 / 2
     # weighted and unweighted forecasts agree to the weight's 1 %
     assert np.max(np.abs(traj[i, 0, 0] - traj[i, 1, 0])) < 0.01 * A
+
+
+def test_the_start_up_is_no_worse_than_not_tracking():
+    # before the bank has settled on the frequency (and before any realised error at long latency) its forecast can
+    # be far off; the start-up rule weighs it by its own variance against the deviation seen so far, so that the
+    # estimate used now is no worse than the plan.  Random high frequencies (4-7 Hz), amplitudes (0.1-0.3 mm),
+    # phases and latencies (50-100 ms), 0.02 mm noise, the first 0.6 s: the largest error of the deviation used now
+    # against the truth stays within the vibration's amplitude (the plan's largest error) plus twice the laser's
+    # noise (what a filter at the measurements' own bandwidth keeps of it: the estimate's error at a lock is up to
+    # ~1.5 noise std; the bank unweighed reaches 2-6 x the amplitude)
+    rng = np.random.default_rng(21)
+    noise, n = 2e-5, 600
+    t = np.arange(n + 100) * T
+    for _ in range(3):
+        f, A, ph, latency = rng.uniform(4.0, 7.0), rng.uniform(1e-4, 3e-4), rng.uniform(0, 2 * np.pi), int(rng.integers(50, 101))
+        truth = np.c_[np.zeros(n + 100), np.zeros(n + 100), A * np.sin(2 * np.pi * f * t + ph)]
+        z = truth[:n] + noise * rng.standard_normal((n, 3))
+        ests = pair(noise, latency)
+        traj, _raw, ks = run(ests, z, latency, latency * T)  # the deviation used now
+        err = np.abs(truth[ks, 2] - traj[:, 0, 2])
+        plan = np.abs(truth[ks, 2]).max()
+        assert err.max() <= A + 2 * noise, (f, A, latency, err.max() / A)
+        assert np.abs(truth[ks, 2] - traj[:, 1, 2]).max() > 1.5 * plan  # the bank alone: far worse

@@ -89,14 +89,25 @@ samples ahead is kept until that sample's measurement arrives, and the faded
 mean square of its realised error (``error_tc`` seconds, at least 40
 measurements) is set against that of the plan (the deviation itself).  The
 trajectory is the shrunk forecast times ``e_plan^-2 / (e_bank^-2 +
-e_plan^-2)`` (each less the laser's variance; the plan's term ramped in
-from 20 to 60 realised errors, so that the first few do not decide): a
-combination of forecasts by
+e_plan^-2)`` (each less the laser's variance; the plan's error is the
+deviation itself, faded over every measurement): a combination of forecasts by
 the inverse squares of their realised errors (Bates & Granger, "The
 combination of forecasts", Operational Research Quarterly 20(4), 1969, weigh
 by inverse mean square errors; squared here so that a forecast several times
 better than the plan keeps almost all of its weight).  A forecast worse than
 not tracking thus gives way to the plan, one far better keeps it.
+
+Start-up: before the realised errors can judge (the first comes ``lead``
+samples after the first forecast, 125 ms at 100 ms latency), the bank's mean
+square error in that rule is its own mixture variance halfway between now and
+the lead, and the plan's the larger of the deviation's faded mean square and
+the square of the estimated deviation at the acquisition (a deviation growing
+from zero has a past mean square well below the error to come); the realised
+errors take over linearly from 20 to 60 of them (a few say little).  Before
+the bank has settled on a frequency its variance is large against what it has
+seen, so it forecasts near the plan: on a 5 Hz, 0.2 mm vibration seen 100 ms
+late the bank alone reached 0.6 mm 35 ms after its first frame, weighed so it
+stays within the amplitude.
 
 Layout of the bank's block in the estimator's state (offsets from ``KB``)
 and of its settings: :mod:`dualarm.coordination.kalman_model`; the
@@ -112,7 +123,7 @@ from numba import njit
 from dualarm._jitcache import drop_stale
 from dualarm.coordination.kalman_model import (  # noqa: F401 - the bank's layout and settings, used through this module
     AMP_SKIP, C0, CHECK_S, C_ETC, C_H, C_L, C_LEAD, C_M, C_O0, C_OMEGA, C_P0, C_QD, C_QO, C_R, C_RATIO, C_SHRINK,
-    C_SKIP, C_SPEC, C_SPREAD, C_SSTOL, C_V0, C_WSKIP, ERROR_MIN, ERROR_N, ERROR_TC, EXP_FLOOR, KB, K_BASE, K_E, K_EW, K_HAS,
+    C_SKIP, C_SPEC, C_SPREAD, C_SSTOL, C_V0, C_WSKIP, ERROR_MIN, ERROR_N, ERROR_TC, EXP_FLOOR, KB, K_BASE, K_E, K_EPW, K_EW, K_HAS,
     K_HEAD, K_J, K_J0, K_L, K_M, K_NOW, K_ON, K_SEED, K_T, K_TB, K_UPD, K_W1, K_W2, LOGW_FLOOR, MACT, MCS, MCT, MDT, MK,
     MLS, MP, MS, MSTEADY, MSZ, MW, NP, PEAK_RATIO, PEAK_SNR, R_FLOOR, SPECTRUM_TC, SPREAD, SS_TOL, WARMUP,
     WEIGHT_SKIP, _full_update, _layout, _omegas, _peak, _seed, _spectrum, _start_model, bank_settings, bank_state,
@@ -126,14 +137,19 @@ def _realised(st, cfg, j, d, dt):  # pragma: no cover - compiled
     M, L = int(cfg[C0 + C_M]), int(cfg[C0 + C_L])
     sp = _layout(cfg)[3]
     ro = sp + 6 * M + 4 * (int(j) % L)
-    if st[ro] != j or cfg[C0 + C_ETC] <= 0.0:
+    if cfg[C0 + C_ETC] <= 0.0:
         return
     lam = math.exp(-dt / max(cfg[C0 + C_ETC], ERROR_N * dt))
+    # the plan's error is the deviation itself: from every measurement on
+    st[KB + K_EPW] = lam * st[KB + K_EPW] + 1.0
+    for c in range(3):
+        st[KB + K_E + 3 + c] = lam * st[KB + K_E + 3 + c] + d[c] * d[c]
+    if st[ro] != j:
+        return
     st[KB + K_EW] = lam * st[KB + K_EW] + 1.0
     for c in range(3):
         e = d[c] - st[ro + 1 + c]
         st[KB + K_E + c] = lam * st[KB + K_E + c] + e * e
-        st[KB + K_E + 3 + c] = lam * st[KB + K_E + 3 + c] + d[c] * d[c]
 
 
 @njit(cache=True, nogil=True)
@@ -171,6 +187,7 @@ def bank_update(st, cfg, j, d):  # pragma: no cover - compiled
             st[sp + a] = 0.0 if a < 6 * M or (a - 6 * M) % 4 else -1.0
         for a in range(7):
             st[KB + K_EW + a] = 0.0
+        st[KB + K_EPW] = 0.0
         st[KB + K_UPD] = 1.0
         return
     dt = max(j - st[KB + K_J], 0.0) * st[KB + K_T]
@@ -323,6 +340,7 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
     # the variances at the trajectory's two ends and middle (of every axis, before its mean is written)
     mo = mixture_all(st, cfg, tau0)
     va3 = (st[mo + 3], st[mo + 4], st[mo + 5])
+    ma3 = (st[mo], st[mo + 1], st[mo + 2])
     mo = mixture_all(st, cfg, tau0 + 0.5 * (L - 1) * T)
     vm3 = (st[mo + 3], st[mo + 4], st[mo + 5])
     mo = mixture_all(st, cfg, tau0 + (L - 1) * T)
@@ -392,11 +410,20 @@ def bank_fill(st, cfg, base):  # pragma: no cover - compiled
                 st[tb + 3 * i + c] = mu * mu * mu / den if den > 0.0 else 0.0
         # the bank's forecast and the plan's (0) weighted by the inverse squares of their realised mean square errors
         wbk, wp = 1.0, 0.0
-        if cfg[C0 + C_ETC] > 0.0 and st[KB + K_EW] >= ERROR_MIN:
+        if cfg[C0 + C_ETC] > 0.0 and st[KB + K_EPW] > 0.0:
             R, ew = cfg[C0 + C_R], st[KB + K_EW]  # each less the laser's noise, which both see
-            wbk = max(st[KB + K_E + c] / ew - R, 0.01 * R) ** -2.0
-            # the plan's weight ramps in between ERROR_MIN and 3 ERROR_MIN measurements: a few errors say little
-            wp = max(st[KB + K_E + 3 + c] / ew - R, 0.01 * R) ** -2.0 * min((ew - ERROR_MIN) / (2.0 * ERROR_MIN), 1.0)
+            # the bank's mean square error: its own variance between now and the lead until realised errors come, these taking
+            # over from ERROR_MIN to 3 ERROR_MIN of them (a few errors say little)
+            r = min(max(ew - ERROR_MIN, 0.0) / (2.0 * ERROR_MIN), 1.0)
+            x = min(max((0.5 * (st[KB + K_NOW] - base + lead)) / (L - 1), 0.0), 1.0)
+            eb = (1.0 - r) * max(va + x * (v1 + x * v2), 0.0) + (r * (st[KB + K_E + c] / ew - R) if ew > 0.0 else 0.0)
+            # the plan's: the deviation's faded mean square, in the start-up at least the square of the
+            # estimated deviation at the acquisition
+            # (a deviation that grows from zero has a past mean square well below the plan's error to come)
+            ep = st[KB + K_E + 3 + c] / st[KB + K_EPW] - R
+            ep = (1.0 - r) * max(ep, ma3[c] * ma3[c]) + r * ep
+            wbk = max(eb, 0.01 * R) ** -2.0
+            wp = max(ep, 0.01 * R) ** -2.0
         wbk /= wbk + wp
         for i in range(L):
             st[tb + 3 * i + c] *= wbk

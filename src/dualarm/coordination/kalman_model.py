@@ -22,7 +22,9 @@ K_HAS, K_J, K_BASE, K_NOW, K_T, K_UPD, K_M, K_ON, K_SEED, K_TB, K_J0, K_W1, K_W2
 K_EW, K_E = 14, 15
 #: the trajectory's length L (samples): the block need not end the state array (the orientation's bank follows it)
 K_L = 21
-K_HEAD = 22
+#: the plan's own weight for its faded squares (its errors are the measurements themselves, from the first on)
+K_EPW = 22
+K_HEAD = 23
 #: per model (2 M of them, MSZ floats each): covariance 6x6 (row-major; the first 4x4 for a one-oscillator model),
 #: gain (6), S, log S, steady (0/1), dt of the last full update (s), in the set (0/1), the oscillators' cos/sin over
 #: that dt (4), cos/sin over one period (4), their angular frequencies (rad/s, 2)

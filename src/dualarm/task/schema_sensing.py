@@ -8,9 +8,19 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import AfterValidator, Field, field_validator, model_validator
 
 from dualarm.task.schema_base import Pose, PositiveFloat, Vec3, _Model
+
+
+def _not_zero(v: list[float]) -> list[float]:
+    if math.sqrt(sum(x * x for x in v)) < 1e-12:
+        raise ValueError("must not be the zero vector")
+    return v
+
+
+#: a direction or axis: three numbers, not all zero (its length does not matter)
+Direction3 = Annotated[Vec3, AfterValidator(_not_zero)]
 
 
 class VibrationSpec(_Model):
@@ -18,15 +28,8 @@ class VibrationSpec(_Model):
 
     frequency_hz: PositiveFloat
     amplitude_mm: Annotated[float, Field(ge=0)]
-    direction: Vec3 = [0.0, 0.0, 1.0]
+    direction: Direction3 = [0.0, 0.0, 1.0]
     phase_deg: float = 0.0
-
-    @field_validator("direction")
-    @classmethod
-    def _nonzero(cls, v):
-        if math.sqrt(sum(x * x for x in v)) < 1e-12:
-            raise ValueError("must not be the zero vector")
-        return v
 
 
 class AngularVibrationSpec(_Model):
@@ -35,16 +38,9 @@ class AngularVibrationSpec(_Model):
 
     frequency_hz: PositiveFloat
     amplitude_deg: Annotated[float, Field(ge=0, lt=90)]
-    axis: Vec3 = [0.0, 0.0, 1.0]
+    axis: Direction3 = [0.0, 0.0, 1.0]
     frame: Literal["world", "task"] = "world"
     phase_deg: float = 0.0
-
-    @field_validator("axis")
-    @classmethod
-    def _nonzero(cls, v):
-        if math.sqrt(sum(x * x for x in v)) < 1e-12:
-            raise ValueError("must not be the zero vector")
-        return v
 
 
 class DisturbanceSpec(_Model):
@@ -64,18 +60,11 @@ class DisturbanceSpec(_Model):
 
     vibration_amplitude_mm: Annotated[float, Field(ge=0)] = 0.0
     vibration_frequency_hz: PositiveFloat = 2.0
-    vibration_direction: Vec3 = [0.0, 0.0, 1.0]
+    vibration_direction: Direction3 = [0.0, 0.0, 1.0]
     vibrations: list[VibrationSpec] = []
     angular_vibrations: list[AngularVibrationSpec] = []
     drift_std_mm: Annotated[float, Field(ge=0)] = 0.0
     drift_time_constant_s: PositiveFloat = 2.0
-
-    @field_validator("vibration_direction")
-    @classmethod
-    def _nonzero(cls, v):
-        if math.sqrt(sum(x * x for x in v)) < 1e-12:
-            raise ValueError("must not be the zero vector")
-        return v
 
 
 class SensorSpec(_Model):
